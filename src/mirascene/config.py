@@ -1,0 +1,107 @@
+"""Configuration dataclasses and their named presets.
+
+Each field carries a docstring (the string literal below it); :func:`field_docs` reads them so
+that the command line is built from the same text. Presets are plain functions returning a
+config: ``paper`` holds the paper's numbers (Appendix, Table "Robust alignment hyperparameters"),
+``tiny`` keeps every mechanism at sizes that run on two CPU cores.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import textwrap
+from dataclasses import dataclass
+from functools import cache
+
+
+@dataclass(frozen=True)
+class CorrespondenceConfig:
+    """How the pairs ``C(u) <-> P(u)`` of one object are selected (paper, Appendix
+    "Valid correspondence extraction" and "Depth-edge filtering")."""
+
+    tau_origin: float = 0.02
+    """Drop CCM values with ``||C(u)|| <= tau_origin`` (near-origin, low-confidence predictions)."""
+    edge_radius: int = 3
+    """Radius ``r`` of the ``(2r+1)^2`` window of the relative depth range."""
+    tau_edge: float = 0.05
+    """Pixels whose relative depth range ``(d_max - d_min) / (|d_mean| + eps)`` exceeds this are
+    depth edges."""
+    edge_dilation: int = 1
+    """Radius (pixels, square) by which the depth-edge mask is dilated; 0 keeps it as is."""
+    max_edge_removal: float = 0.7
+    """If the edge filter would remove more than this fraction of an object's valid pixels, it is
+    relaxed (threshold doubled, then quadrupled) and finally disabled."""
+    edge_relax_factors: tuple[float, ...] = (2.0, 4.0)
+    """Multipliers of ``tau_edge`` tried in turn when the filter removes too much."""
+
+
+@dataclass(frozen=True)
+class AlignConfig:
+    """Robust similarity alignment (paper, Appendix "Robust Geometric Alignment")."""
+
+    max_points: int = 3000
+    """``N_max``: correspondences are uniformly subsampled to at most this many for RANSAC."""
+    sample_size: int = 6
+    """``m``: correspondences per minimal RANSAC sample."""
+    alpha: float = 0.02
+    """Adaptive inlier threshold ``delta = alpha * ||max(P) - min(P)||`` over the camera points."""
+    success_probability: float = 0.99
+    """Early stopping: stop once ``ceil(log(1 - p) / log(1 - w^m))`` hypotheses were scored."""
+    max_iterations: int = 1000
+    """Upper bound on scored hypotheses (the paper gives none). The early stop ends most runs
+    sooner; it binds when fewer than about 40% of the pairs are inliers."""
+    batch_size: int = 250
+    """Hypotheses generated and scored together in one vectorised step."""
+    refinements: int = 5
+    """``L``: inlier refit rounds after RANSAC, stopped early when the inlier count stops growing."""
+    min_inliers: int = 10
+    """``n_min``: a fit with fewer inliers is reported as ``insufficient``."""
+    irls_iterations: int = 30
+    """Maximum IRLS (Huber) reweighting rounds."""
+    irls_tolerance: float = 1e-7
+    """IRLS stops when the relative change of the Huber cost falls below this."""
+    seed: int = 0
+    """Random seed of the RANSAC sampler (runs are deterministic for a seed)."""
+
+
+def align_preset(name: str = "paper") -> AlignConfig:
+    """``paper`` and ``tiny`` share the paper's alignment numbers: alignment is cheap."""
+    _check_preset(name)
+    return AlignConfig()
+
+
+def correspondence_preset(name: str = "paper") -> CorrespondenceConfig:
+    _check_preset(name)
+    return CorrespondenceConfig()
+
+
+PRESETS = ("paper", "tiny")
+
+
+def _check_preset(name: str) -> None:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+
+
+@cache
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring of every field of dataclass ``cls`` (the string literal after the field),
+    read from its source; a field without one maps to ``""``."""
+    docs = {f.name: "" for f in dataclasses.fields(cls)}
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return docs
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    for node, nxt in zip(body, body[1:]):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            docs[node.target.id] = " ".join(nxt.value.value.replace("``", "").split())
+    return docs

@@ -1,0 +1,339 @@
+"""Robust similarity alignment of CCM points to the scene point map.
+
+One entry point, :func:`estimate_similarity`, fits ``dst ~ s R src + t`` (``src`` canonical,
+``dst`` camera) with one of three solvers:
+
+- ``umeyama``: the closed-form weighted least-squares fit (Umeyama, "Least-squares estimation
+  of transformation parameters between two point patterns", TPAMI 1991), reflection-safe;
+- ``ransac``: the paper's procedure (Appendix "Robust Geometric Alignment"): subsample to
+  ``N_max``, minimal samples of ``m`` pairs fitted by Umeyama, adaptive threshold
+  ``delta = alpha ||max(P) - min(P)||``, early stop for a success probability, then inlier refits
+  (Fischler and Bolles, CACM 1981);
+- ``irls``: iteratively reweighted least squares with Huber weights (Holland and Welsch 1977),
+  the paper's alternative solver.
+
+Hypotheses are scored many at once: for ``A = sR``, the squared residual expands into
+``|b|^2 + s^2 |a|^2 + |t|^2 + 2 (A^T t).a - 2 t.b - 2 b^T A a``, linear in 18 per-pair features,
+so scoring ``K`` hypotheses over ``N`` pairs is one ``(N, 18) x (18, K)`` matrix product.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from mirascene.config import AlignConfig
+from mirascene.types import FitStatus, ResidualStats, Sim3, SimilarityFit
+
+Method = Literal["ransac", "umeyama", "irls"]
+METHODS: tuple[str, ...] = ("ransac", "umeyama", "irls")
+
+
+@dataclass(frozen=True)
+class SimilarityBatch:
+    """A batch of similarity transforms ``(...)`` from :func:`umeyama`."""
+
+    scale: np.ndarray
+    """``(...)``, positive where not degenerate."""
+    rotation: np.ndarray
+    """``(..., 3, 3)``, ``det = +1``."""
+    translation: np.ndarray
+    """``(..., 3)``."""
+    degenerate: np.ndarray
+    """``(...)`` bool: the pairs do not determine the transform (collinear, coincident or
+    zero-weight points); such entries hold the identity."""
+
+
+def umeyama(
+    src: np.ndarray,
+    dst: np.ndarray,
+    weights: np.ndarray | None = None,
+    rank_tol: float = 1e-9,
+) -> SimilarityBatch:
+    """Weighted least-squares similarity ``argmin sum_i w_i ||dst_i - (s R src_i + t)||^2``.
+
+    Batched over leading dimensions: ``src, dst (..., N, 3)``, ``weights (..., N)``.
+    With weighted means ``mu``, centred points ``x, y``, ``sigma^2 = sum w |x|^2 / W`` and
+    ``Sigma = sum w y x^T / W = U D V^T``: ``R = U S V^T`` with ``S = diag(1, 1, det(U) det(V))``
+    (never a reflection), ``s = tr(D S) / sigma^2``, ``t = mu_y - s R mu_x`` (Umeyama 1991,
+    eqs. 40-42). A batch entry is degenerate when the second singular value of ``Sigma`` is
+    below ``rank_tol`` times the first (the rotation is then not determined).
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if weights is None:
+        w = np.ones(src.shape[:-1])
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+    total = w.sum(-1)
+    safe_total = np.where(total > 0, total, 1.0)
+    wn = (w / safe_total[..., None])[..., None, :]  # (..., 1, N), sums to one
+    mu_s = (wn @ src)[..., 0, :]
+    mu_d = (wn @ dst)[..., 0, :]
+    xs = src - mu_s[..., None, :]
+    xd = dst - mu_d[..., None, :]
+    var_s = (wn[..., 0, :] * (xs * xs).sum(-1)).sum(-1)
+    cov = np.swapaxes(xd * wn[..., 0, :, None], -1, -2) @ xs  # sum_i w_i y_i x_i^T / W
+    u, d, vt = np.linalg.svd(cov)
+    sign = np.sign(np.linalg.det(u) * np.linalg.det(vt))
+    sign = np.where(sign == 0, 1.0, sign)
+    u = u * np.stack([np.ones_like(sign), np.ones_like(sign), sign], axis=-1)[..., None, :]
+    rot = u @ vt
+    trace = d[..., 0] + d[..., 1] + sign * d[..., 2]
+    degenerate = (total <= 0) | (var_s <= 0) | ~(d[..., 1] > rank_tol * d[..., 0])
+    degenerate |= ~np.isfinite(trace) | ~(trace > 0)
+    scale = np.where(degenerate, 1.0, trace / np.where(var_s > 0, var_s, 1.0))
+    rot = np.where(degenerate[..., None, None], np.eye(3), rot)
+    trans = mu_d - scale[..., None] * (rot @ mu_s[..., None])[..., 0]
+    trans = np.where(degenerate[..., None], 0.0, trans)
+    return SimilarityBatch(scale, rot, trans, degenerate)
+
+
+def ransac_iterations(inlier_ratio: float, sample_size: int, success: float) -> float:
+    """Hypotheses needed to draw one all-inlier sample with probability ``success``:
+    ``ceil(log(1 - p) / log(1 - w^m))`` (Fischler and Bolles 1981); ``inf`` when ``w = 0``."""
+    wm = inlier_ratio**sample_size
+    if wm >= 1.0:
+        return 1.0
+    if wm <= 0.0:
+        return math.inf
+    denom = math.log1p(-wm)
+    return math.inf if denom == 0.0 else math.ceil(math.log(1.0 - success) / denom)
+
+
+def estimate_similarity(
+    src: np.ndarray,
+    dst: np.ndarray,
+    method: Method = "ransac",
+    *,
+    weights: np.ndarray | None = None,
+    threshold: float | None = None,
+    config: AlignConfig | None = None,
+    seed: int | None = None,
+) -> SimilarityFit:
+    """Fit ``dst ~ s R src + t`` robustly: the pose of a CCM in the scene point map.
+
+    Args:
+        src: ``(N, 3)`` canonical points ``C_i``.
+        dst: ``(N, 3)`` camera points ``P_i``.
+        method: ``"ransac"`` (the paper's default), ``"umeyama"`` or ``"irls"``.
+        weights: optional ``(N,)`` non-negative per-pair weights (zero drops a pair).
+        threshold: absolute inlier threshold; default ``alpha ||max(P) - min(P)||``.
+        config: solver settings, default :class:`~mirascene.config.AlignConfig`.
+        seed: RANSAC seed, default ``config.seed``.
+
+    Returns:
+        A :class:`~mirascene.types.SimilarityFit`. Pairs with NaN or inf never take part.
+        Too few usable pairs give status ``insufficient``, points that do not fix a rotation
+        ``degenerate``; the transform is then the best finite estimate (or the identity).
+
+    Raises:
+        ValueError: shapes that are not ``(N, 3)`` alike, or invalid weights or method.
+    """
+    cfg = config or AlignConfig()
+    src, dst = _as_points(src, "src"), _as_points(dst, "dst")
+    if src.shape != dst.shape:
+        raise ValueError(f"src and dst must have the same shape, got {src.shape} and {dst.shape}")
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    usable = np.isfinite(src).all(1) & np.isfinite(dst).all(1)
+    w = None
+    if weights is not None:
+        w = np.asarray(weights, dtype=np.float64).reshape(-1)
+        if w.shape != (len(src),):
+            raise ValueError(f"weights must have shape ({len(src)},), got {w.shape}")
+        if np.any(w[np.isfinite(w)] < 0):
+            raise ValueError("weights must be non-negative")
+        usable &= np.isfinite(w) & (w > 0)
+    n_usable = int(usable.sum())
+    minimum = cfg.sample_size if method == "ransac" else 3
+    s_u, d_u = src[usable], dst[usable]
+    w_u = None if w is None else w[usable]
+    if threshold is not None and not (np.isfinite(threshold) and threshold > 0):
+        raise ValueError(f"threshold must be a positive number, got {threshold}")
+    if n_usable < minimum:
+        return _result(Sim3.identity(), src, dst, usable, 0.0, 0, 0, "insufficient", method)
+    delta = float(threshold) if threshold is not None else adaptive_threshold(d_u, cfg.alpha)
+    full = umeyama(s_u, d_u, w_u)
+    if bool(full.degenerate) or delta <= 0:
+        return _result(Sim3.identity(), src, dst, usable, delta, 0, 0, "degenerate", method)
+    if method == "umeyama":
+        return _result(_sim3(full), src, dst, usable, delta, 0, 0, "ok", method)
+    if method == "irls":
+        transform, iters = _irls(s_u, d_u, w_u, _sim3(full), delta, cfg)
+        refinements = 0
+    else:
+        rng = np.random.default_rng(cfg.seed if seed is None else seed)
+        transform, iters, refinements = _ransac(s_u, d_u, delta, cfg, rng)
+    fit = _result(transform, src, dst, usable, delta, iters, refinements, "ok", method)
+    if int(fit.inliers.sum()) < cfg.min_inliers:
+        return _result(transform, src, dst, usable, delta, iters, refinements, "insufficient",
+                       method)  # fmt: skip
+    return fit
+
+
+def adaptive_threshold(dst: np.ndarray, alpha: float) -> float:
+    """``delta = alpha ||max(P) - min(P)||_2``: the inlier threshold scaled by the diagonal of
+    the camera points' bounding box (scale-invariant for non-metric depth)."""
+    return float(alpha * np.linalg.norm(dst.max(0) - dst.min(0)))
+
+
+def residuals(transform: Sim3, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """``(N,)`` Euclidean residuals ``||dst_i - (s R src_i + t)||``."""
+    return np.linalg.norm(dst - transform.apply(src), axis=-1)
+
+
+def _ransac(
+    src: np.ndarray, dst: np.ndarray, delta: float, cfg: AlignConfig, rng: np.random.Generator
+) -> tuple[Sim3, int, int]:
+    """RANSAC on finite pairs; returns the refined transform, hypotheses scored, refit rounds."""
+    n_all = len(src)
+    if n_all > cfg.max_points:
+        keep = np.sort(rng.choice(n_all, cfg.max_points, replace=False))
+        src, dst = src[keep], dst[keep]
+    n = len(src)
+    # Score in a normalised frame (centred, unit RMS) so float32 keeps ample precision.
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    sc_s = math.sqrt(max(float(((src - mu_s) ** 2).sum(1).mean()), 1e-300))
+    sc_d = math.sqrt(max(float(((dst - mu_d) ** 2).sum(1).mean()), 1e-300))
+    a, b = (src - mu_s) / sc_s, (dst - mu_d) / sc_d
+    feats = _score_features(a, b)
+    thr2 = np.float32((delta / sc_d) ** 2)
+    best_count, best = -1, None
+    scored, needed = 0, float(cfg.max_iterations)
+    while scored < needed:
+        k = int(min(cfg.batch_size, max(1.0, needed - scored)))
+        picks = rng.integers(0, n, size=(k, cfg.sample_size))
+        hyp = umeyama(a[picks], b[picks], rank_tol=1e-4)
+        counts = np.count_nonzero(feats @ _score_coefficients(hyp) < thr2, axis=0)
+        counts[hyp.degenerate] = -1
+        j = int(np.argmax(counts))
+        scored += k
+        if counts[j] > best_count:
+            best_count = int(counts[j])
+            best = Sim3(float(hyp.scale[j]), hyp.rotation[j], hyp.translation[j])
+            needed = min(float(cfg.max_iterations),
+                         ransac_iterations(best_count / n, cfg.sample_size,
+                                           cfg.success_probability))  # fmt: skip
+    if best is None or best_count <= 0:
+        # No sample gave a usable hypothesis: fall back to the least-squares fit of all pairs.
+        return _sim3(umeyama(src, dst)), scored, 0
+    # Back from the normalised frame: dst = sc_d (s' R (src - mu_s) / sc_s + t') + mu_d.
+    s = best.scale * sc_d / sc_s
+    transform = Sim3(s, best.rotation, sc_d * best.translation + mu_d - s * best.rotation @ mu_s)
+    inl = residuals(transform, src, dst) < delta
+    rounds = 0
+    while rounds < cfg.refinements and inl.sum() >= 3:
+        refit = umeyama(src[inl], dst[inl])
+        if bool(refit.degenerate):
+            break
+        transform, rounds = _sim3(refit), rounds + 1
+        grown = residuals(transform, src, dst) < delta
+        if grown.sum() <= inl.sum():
+            break
+        inl = grown
+    return transform, scored, rounds
+
+
+def _score_features(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(N, 18)`` float32 features ``[|b|^2, |a|^2, 1, a, b, vec(b a^T)]`` of the pairs."""
+    n = len(a)
+    f = np.empty((n, 18), dtype=np.float64)
+    f[:, 0] = (b * b).sum(1)
+    f[:, 1] = (a * a).sum(1)
+    f[:, 2] = 1.0
+    f[:, 3:6] = a
+    f[:, 6:9] = b
+    f[:, 9:18] = (b[:, :, None] * a[:, None, :]).reshape(n, 9)
+    return f.astype(np.float32)
+
+
+def _score_coefficients(h: SimilarityBatch) -> np.ndarray:
+    """``(18, K)`` float32 coefficients so that ``features @ coeff`` is the squared residual."""
+    k = h.scale.shape[0]
+    big_a = h.scale[:, None, None] * h.rotation  # (K, 3, 3) = s R
+    c = np.empty((18, k), dtype=np.float64)
+    c[0] = 1.0
+    c[1] = h.scale**2
+    c[2] = (h.translation**2).sum(1)
+    c[3:6] = 2.0 * np.einsum("kij,ki->jk", big_a, h.translation)
+    c[6:9] = -2.0 * h.translation.T
+    c[9:18] = -2.0 * big_a.reshape(k, 9).T
+    return c.astype(np.float32)
+
+
+def _irls(src, dst, w, init: Sim3, delta: float, cfg: AlignConfig) -> tuple[Sim3, int]:
+    """Huber IRLS: weights ``min(1, delta / r_i)`` times the user weights, refit until the
+    Huber cost ``sum rho(r_i)`` changes by less than ``irls_tolerance`` (relative)."""
+    base = np.ones(len(src)) if w is None else w
+    transform, prev = init, math.inf
+    it = 0
+    for it in range(1, cfg.irls_iterations + 1):
+        r = residuals(transform, src, dst)
+        cost = float((base * np.where(r <= delta, 0.5 * r**2, delta * (r - 0.5 * delta))).sum())
+        if abs(prev - cost) <= cfg.irls_tolerance * max(cost, 1e-300):
+            break
+        prev = cost
+        fit = umeyama(src, dst, base * np.minimum(1.0, delta / np.maximum(r, 1e-300)))
+        if bool(fit.degenerate):
+            break
+        transform = _sim3(fit)
+    return transform, it
+
+
+def _sim3(batch: SimilarityBatch) -> Sim3:
+    return Sim3(float(batch.scale), np.asarray(batch.rotation), np.asarray(batch.translation))
+
+
+def _as_points(x: np.ndarray, name: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
+    return arr
+
+
+def _result(
+    transform: Sim3,
+    src: np.ndarray,
+    dst: np.ndarray,
+    usable: np.ndarray,
+    delta: float,
+    iterations: int,
+    refinements: int,
+    status: FitStatus,
+    method: str,
+) -> SimilarityFit:
+    """Package a transform with its inliers and residual statistics over the usable pairs."""
+    r = np.full(len(src), np.inf)
+    if usable.any():
+        r[usable] = residuals(transform, src[usable], dst[usable])
+    inliers = usable & (r < delta)
+    ru = r[usable]
+    if ru.size:
+        median, p90 = np.percentile(ru, [50, 90])
+        stats = ResidualStats(
+            mean=float(ru.mean()),
+            median=float(median),
+            p90=float(p90),
+            max=float(ru.max()),
+            inlier_rmse=float(np.sqrt(np.mean(r[inliers] ** 2))) if inliers.any() else 0.0,
+        )
+    else:
+        stats = ResidualStats(0.0, 0.0, 0.0, 0.0, 0.0)
+    ratio = float(inliers.sum() / ru.size) if ru.size else 0.0
+    return SimilarityFit(transform, inliers, ratio, stats, float(delta), iterations, refinements,
+                         status, method)  # fmt: skip
+
+
+__all__ = [
+    "METHODS",
+    "SimilarityBatch",
+    "adaptive_threshold",
+    "estimate_similarity",
+    "ransac_iterations",
+    "residuals",
+    "umeyama",
+]

@@ -1,0 +1,247 @@
+"""Stage hand-offs: the small frozen types that travel along the data flow of DESIGN.md.
+
+Every stage of the pipeline takes and returns these, so that a stage can be run, tested and
+replaced alone. Arrays are NumPy arrays; shapes are given per field. Conventions (canonical
+Z-up in [-0.5, 0.5]^3, OpenGL camera frame, pixel centres at +0.5) are those of DESIGN.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from mirascene.io import write_text_atomic
+
+FitStatus = Literal["ok", "insufficient", "degenerate"]
+"""Outcome of a similarity fit: ``ok``; ``insufficient`` (too few finite correspondences or
+inliers); ``degenerate`` (the points do not determine a rotation, e.g. all collinear)."""
+
+
+@dataclass(frozen=True)
+class Sim3:
+    """A similarity transform ``p_cam = s R p_can + t`` (column vectors).
+
+    Attributes:
+        scale: ``s > 0``.
+        rotation: ``(3, 3)`` rotation matrix, ``det = +1``.
+        translation: ``(3,)``.
+    """
+
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The ``(4, 4)`` homogeneous matrix ``[[s R, t], [0, 1]]``."""
+        m = np.eye(4)
+        m[:3, :3] = self.scale * self.rotation
+        m[:3, 3] = self.translation
+        return m
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Map ``(..., 3)`` canonical points to the camera frame."""
+        return self.scale * points @ self.rotation.T + self.translation
+
+    def inverse(self) -> Sim3:
+        """The camera-to-canonical transform."""
+        rt = self.rotation.T
+        return Sim3(1.0 / self.scale, rt, -(rt @ self.translation) / self.scale)
+
+    @staticmethod
+    def identity() -> Sim3:
+        return Sim3(1.0, np.eye(3), np.zeros(3))
+
+    @staticmethod
+    def from_matrix(matrix: np.ndarray) -> Sim3:
+        """Split a ``(4, 4)`` similarity matrix; the scale is ``det(sR)^(1/3)``."""
+        a = np.asarray(matrix, dtype=np.float64)[:3, :3]
+        s = float(np.cbrt(np.linalg.det(a)))
+        if not s > 0:
+            raise ValueError("matrix is not an orientation-preserving similarity (det <= 0)")
+        return Sim3(s, a / s, np.asarray(matrix, dtype=np.float64)[:3, 3].copy())
+
+
+@dataclass(frozen=True)
+class ResidualStats:
+    """Residuals ``r_i = ||dst_i - (s R src_i + t)||`` of a fit over all finite pairs."""
+
+    mean: float
+    median: float
+    p90: float
+    max: float
+    inlier_rmse: float
+    """Root mean square residual over the inliers only (0 when there are none)."""
+
+
+@dataclass(frozen=True)
+class SimilarityFit:
+    """Result of :func:`mirascene.geometry.estimate_similarity` (``dst ~ s R src + t``).
+
+    The transform fields are always finite: a failed fit carries the best estimate it had, or
+    the identity, and says so in ``status``.
+    """
+
+    transform: Sim3
+    inliers: np.ndarray
+    """``(N,)`` bool over the input pairs; non-finite pairs are never inliers."""
+    inlier_ratio: float
+    """Inliers over finite pairs (0 when there are none)."""
+    residuals: ResidualStats
+    threshold: float
+    """Inlier threshold ``delta`` used (absolute, in ``dst`` units)."""
+    iterations: int
+    """RANSAC hypotheses scored, or IRLS iterations; 0 for plain Umeyama."""
+    refinements: int
+    """Inlier refit rounds run after RANSAC."""
+    status: FitStatus
+    method: str
+
+    @property
+    def scale(self) -> float:
+        return self.transform.scale
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return self.transform.rotation
+
+    @property
+    def translation(self) -> np.ndarray:
+        return self.transform.translation
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return self.transform.matrix
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (the per-object entry of ``poses.json``)."""
+        return {
+            "matrix": self.matrix.tolist(),
+            "scale": self.scale,
+            "rotation": self.rotation.tolist(),
+            "translation": self.translation.tolist(),
+            "inliers": int(self.inliers.sum()),
+            "inlier_ratio": self.inlier_ratio,
+            "threshold": self.threshold,
+            "residuals": asdict(self.residuals),
+            "iterations": self.iterations,
+            "refinements": self.refinements,
+            "status": self.status,
+            "method": self.method,
+        }
+
+
+@dataclass(frozen=True)
+class JointFit:
+    """Result of the joint shared-up solver (:func:`mirascene.geometry.estimate_joint_similarity`).
+
+    Every object rotation has the form ``R_k = R_up @ Rz(theta_k)``: canonical +Z goes to the
+    common camera-space direction ``up`` and each object keeps its own angle about it.
+    """
+
+    fits: tuple[SimilarityFit, ...]
+    up: np.ndarray
+    """``(3,)`` unit vector, the shared up direction in the camera frame."""
+    angles: np.ndarray
+    """``(K,)`` in-plane angles ``theta_k`` in radians."""
+    objective: float
+    """Final value of the up-direction objective (sum of per-object normalised costs)."""
+    status: FitStatus
+
+
+@dataclass(frozen=True)
+class CropBox:
+    """A square crop window and its resize, the record that makes paste-back exact.
+
+    The window covers the continuous image region ``[x0, x0 + size] x [y0, y0 + size]`` (pixel
+    edges at integers, so pixel ``(i, j)`` covers ``[j, j+1] x [i, i+1]``); crop pixel ``(a, b)``
+    has its centre at image point ``(x0 + (b + 0.5) * scale, y0 + (a + 0.5) * scale)``.
+    """
+
+    x0: float
+    y0: float
+    size: float
+    resolution: int
+    image_height: int
+    image_width: int
+
+    @property
+    def scale(self) -> float:
+        """Image pixels per crop pixel."""
+        return self.size / self.resolution
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> CropBox:
+        return CropBox(
+            x0=float(d["x0"]),
+            y0=float(d["y0"]),
+            size=float(d["size"]),
+            resolution=int(d["resolution"]),
+            image_height=int(d["image_height"]),
+            image_width=int(d["image_width"]),
+        )
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write as JSON, atomically."""
+        write_text_atomic(path, json.dumps(self.to_dict(), indent=2))
+
+    @staticmethod
+    def load(path: str | os.PathLike) -> CropBox:
+        try:
+            return CropBox.from_dict(json.loads(Path(path).read_text()))
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"{path}: not a crop record ({err})") from err
+
+
+@dataclass(frozen=True)
+class ObjectCrop:
+    """One object's model input in crop space (stage ``crop``)."""
+
+    image: np.ndarray
+    """``(R, R, 3)`` float32 RGB in [0, 1], zero outside the image."""
+    mask: np.ndarray
+    """``(R, R)`` bool object mask."""
+    box: CropBox
+
+
+@dataclass(frozen=True)
+class Correspondences:
+    """The pairs ``C(u) <-> P(u)`` of one object (stage ``correspond``)."""
+
+    pixels: np.ndarray
+    """``(N, 2)`` int ``(row, col)`` of each pair in the full image."""
+    canonical: np.ndarray
+    """``(N, 3)`` CCM values ``C(u)``, canonical object frame."""
+    camera: np.ndarray
+    """``(N, 3)`` PCM values ``P(u)``, OpenGL camera frame."""
+    candidates: int
+    """Size of Omega before the depth-edge filter."""
+    edge_threshold: float | None
+    """``tau_edge`` actually applied (relaxed if needed); None when the filter was disabled."""
+
+    def __len__(self) -> int:
+        return int(self.pixels.shape[0])
+
+
+__all__ = [
+    "CropBox",
+    "Correspondences",
+    "FitStatus",
+    "JointFit",
+    "ObjectCrop",
+    "ResidualStats",
+    "Sim3",
+    "SimilarityFit",
+]

@@ -1,0 +1,221 @@
+"""Robust similarity alignment: round trips, peer optimiser, planted outliers, degenerate input."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from mirascene.config import AlignConfig
+from mirascene.evaluate.metrics import pose_error
+from mirascene.geometry import estimate_similarity, ransac_iterations, umeyama
+from mirascene.geometry.align import _score_coefficients, _score_features
+from mirascene.geometry.transforms import random_rotation, rotation_angle
+from mirascene.synthetic import synthesize_correspondences
+from mirascene.types import Sim3
+
+METHODS = ("umeyama", "ransac", "irls")
+
+
+def random_sim3(rng, log10_scale):
+    return Sim3(10.0**log10_scale, random_rotation(rng), rng.uniform(-5, 5, 3) * 10.0**log10_scale)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@given(seed=st.integers(0, 2**32 - 1), log10_scale=st.floats(-2, 2))
+def test_random_sim3_round_trip(method, seed, log10_scale):
+    rng = np.random.default_rng(seed)
+    truth = random_sim3(rng, log10_scale)
+    src = rng.uniform(-0.5, 0.5, (200, 3))
+    fit = estimate_similarity(src, truth.apply(src), method)
+    assert fit.status == "ok"
+    assert rotation_angle(fit.rotation, truth.rotation) < 1e-6
+    assert fit.scale == pytest.approx(truth.scale, rel=1e-8)
+    np.testing.assert_allclose(fit.translation, truth.translation, atol=1e-7 * max(1, truth.scale))
+    np.testing.assert_allclose(fit.matrix, truth.matrix, atol=1e-6 * max(1, truth.scale))
+    assert np.linalg.det(fit.rotation) == pytest.approx(1.0)
+    assert fit.inliers.all() and fit.inlier_ratio == 1.0
+
+
+@given(seed=st.integers(0, 2**32 - 1))
+def test_weighted_umeyama_matches_brute_force_least_squares(seed):
+    rng = np.random.default_rng(seed)
+    src = rng.standard_normal((30, 3))
+    dst = 2.5 * src @ random_rotation(rng).T + 1.0 + 0.3 * rng.standard_normal((30, 3))
+    w = rng.uniform(0.1, 3.0, 30)
+    fit = umeyama(src, dst, w)
+
+    def resid(p):  # sqrt(w) * (dst - s R src - t), s = exp(p0), R = exp([p1..p3])
+        r = Rotation.from_rotvec(p[1:4]).as_matrix()
+        return (np.sqrt(w)[:, None] * (dst - np.exp(p[0]) * src @ r.T - p[4:])).ravel()
+
+    init = np.concatenate([[np.log(fit.scale)], Rotation.from_matrix(fit.rotation).as_rotvec(),
+                           fit.translation]) + 0.2 * rng.standard_normal(7)  # fmt: skip
+    ref = least_squares(resid, init, xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    mine = np.concatenate([[np.log(fit.scale)], Rotation.from_matrix(fit.rotation).as_rotvec(),
+                           fit.translation])  # fmt: skip
+    assert 0.5 * np.sum(resid(mine) ** 2) <= ref.cost * (1 + 1e-9) + 1e-12
+    np.testing.assert_allclose(np.exp(ref.x[0]), fit.scale, rtol=1e-5)
+    ref_r = Rotation.from_rotvec(ref.x[1:4]).as_matrix()
+    assert rotation_angle(ref_r, fit.rotation) < 1e-5
+    np.testing.assert_allclose(ref.x[4:], fit.translation, atol=1e-5)
+
+
+def test_umeyama_is_reflection_safe():
+    rng = np.random.default_rng(3)
+    src = rng.standard_normal((50, 3))
+    dst = src * np.array([1.0, 1.0, -1.0])  # a mirror image: no rotation reproduces it
+    fit = umeyama(src, dst)
+    assert np.linalg.det(fit.rotation) == pytest.approx(1.0)
+    np.testing.assert_allclose(fit.rotation @ fit.rotation.T, np.eye(3), atol=1e-12)
+
+
+def test_umeyama_batches_agree_with_single_calls():
+    rng = np.random.default_rng(4)
+    src, dst = rng.standard_normal((5, 7, 3)), rng.standard_normal((5, 7, 3))
+    batch = umeyama(src, dst)
+    for k in range(5):
+        one = umeyama(src[k], dst[k])
+        np.testing.assert_allclose(batch.rotation[k], one.rotation, atol=1e-12)
+        np.testing.assert_allclose(batch.scale[k], one.scale, rtol=1e-12)
+
+
+def test_vectorised_scoring_equals_direct_residuals():
+    rng = np.random.default_rng(5)
+    a, b = rng.standard_normal((400, 3)), rng.standard_normal((400, 3))
+    hyp = umeyama(a[rng.integers(0, 400, (32, 6))], b[rng.integers(0, 400, (32, 6))])
+    fast = _score_features(a, b) @ _score_coefficients(hyp)
+    direct = np.stack([np.sum((b - hyp.scale[k] * a @ hyp.rotation[k].T - hyp.translation[k]) ** 2,
+                              axis=1) for k in range(32)], axis=1)  # fmt: skip
+    np.testing.assert_allclose(fast, direct, rtol=2e-5, atol=2e-4)
+
+
+def test_ransac_iteration_bound_by_hand():
+    # w = 0.5, m = 6, p = 0.99: log(0.01) / log(1 - 1/64) = 292.4 -> 293
+    assert ransac_iterations(0.5, 6, 0.99) == 293
+    assert ransac_iterations(1.0, 6, 0.99) == 1
+    assert ransac_iterations(0.0, 6, 0.99) == math.inf
+
+
+@pytest.mark.parametrize("outlier_ratio", [0.3, 0.5])
+def test_ransac_rejects_planted_outliers(outlier_ratio):
+    for seed in range(5):
+        case = synthesize_correspondences(np.random.default_rng(seed), 3000, outlier_ratio, 0.002)
+        fit = estimate_similarity(case.src, case.dst, "ransac")
+        plain = estimate_similarity(case.src, case.dst, "umeyama")
+        assert fit.status == "ok"
+        assert rotation_angle(fit.rotation, case.pose.rotation) < np.deg2rad(0.5)
+        assert fit.scale == pytest.approx(case.pose.scale, rel=0.01)
+        # The planted outliers are rejected: flagged inliers are genuine, genuine ones kept.
+        assert np.mean(~case.outliers[fit.inliers]) > 0.97
+        assert np.mean(fit.inliers[~case.outliers]) > 0.9
+        assert rotation_angle(plain.rotation, case.pose.rotation) > rotation_angle(
+            fit.rotation, case.pose.rotation
+        )
+
+
+def test_paper_like_long_tailed_errors():
+    ious = {m: [] for m in METHODS}
+    for seed in range(8):
+        case = synthesize_correspondences(np.random.default_rng(seed), 3000, 0.0, "paper")
+        corners = case.boxes.reshape(-1, 3)
+        for m in METHODS:
+            fit = estimate_similarity(case.src, case.dst, m)
+            assert fit.status == "ok"
+            err = pose_error(fit.transform, case.pose, corners)
+            ious[m].append(err.box_iou)
+            if m == "ransac":
+                assert err.rotation_deg < 2.0 and err.scale_rel < 0.02
+    assert np.mean(ious["ransac"]) > np.mean(ious["umeyama"])
+    assert np.mean(ious["ransac"]) > 0.95
+
+
+def test_seeded_ransac_is_deterministic():
+    case = synthesize_correspondences(np.random.default_rng(9), 5000, 0.6, "paper")
+    a = estimate_similarity(case.src, case.dst, seed=7)
+    b = estimate_similarity(case.src, case.dst, seed=7)
+    np.testing.assert_array_equal(a.matrix, b.matrix)
+    np.testing.assert_array_equal(a.inliers, b.inliers)
+    assert a.iterations == b.iterations == AlignConfig().max_iterations  # 60% outliers: no early stop
+
+
+def test_early_stop_on_clean_data():
+    case = synthesize_correspondences(np.random.default_rng(2), 2000, 0.0, 0.001)
+    fit = estimate_similarity(case.src, case.dst)
+    assert fit.iterations <= AlignConfig().batch_size
+
+
+def test_too_few_points_is_insufficient():
+    rng = np.random.default_rng(0)
+    src = rng.standard_normal((5, 3))
+    for method in METHODS:
+        fit = estimate_similarity(src[: 5 if method == "ransac" else 2], src[: 5 if method ==
+                                  "ransac" else 2], method)  # fmt: skip
+        assert fit.status == "insufficient"
+        assert np.isfinite(fit.matrix).all()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_collinear_and_repeated_points_are_degenerate(method):
+    t = np.linspace(0, 1, 50)[:, None]
+    line = t * np.array([[1.0, 2.0, 3.0]])
+    assert estimate_similarity(line, 2 * line + 1, method).status == "degenerate"
+    same = np.ones((50, 3))
+    fit = estimate_similarity(same, same, method)
+    assert fit.status == "degenerate"
+    assert np.isfinite(fit.matrix).all() and not np.isnan(fit.inlier_ratio)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_nan_and_inf_pairs_are_dropped(method):
+    rng = np.random.default_rng(1)
+    truth = random_sim3(rng, 0.3)
+    src = rng.uniform(-0.5, 0.5, (300, 3))
+    dst = truth.apply(src)
+    src[:10, 0] = np.nan
+    dst[10:20, 2] = np.inf
+    fit = estimate_similarity(src, dst, method)
+    assert fit.status == "ok"
+    assert not fit.inliers[:20].any() and fit.inliers[20:].all()
+    assert fit.inlier_ratio == 1.0
+    assert rotation_angle(fit.rotation, truth.rotation) < 1e-6
+    for v in (fit.residuals.mean, fit.residuals.max, fit.scale):
+        assert np.isfinite(v)
+    all_nan = estimate_similarity(np.full((50, 3), np.nan), dst[:50], method)
+    assert all_nan.status == "insufficient" and np.isfinite(all_nan.matrix).all()
+
+
+def test_bad_arguments_raise_clear_errors():
+    pts = np.zeros((10, 3))
+    with pytest.raises(ValueError, match="shape"):
+        estimate_similarity(pts, np.zeros((9, 3)))
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        estimate_similarity(np.zeros((10, 2)), np.zeros((10, 2)))
+    with pytest.raises(ValueError, match="method"):
+        estimate_similarity(pts, pts, "lstsq")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="non-negative"):
+        estimate_similarity(pts, pts, "umeyama", weights=-np.ones(10))
+
+
+def test_weights_zero_drop_pairs():
+    rng = np.random.default_rng(8)
+    truth = random_sim3(rng, 0.0)
+    src = rng.standard_normal((100, 3))
+    dst = truth.apply(src)
+    dst[:30] += 5.0  # corrupted pairs, weighted out
+    w = np.ones(100)
+    w[:30] = 0
+    fit = estimate_similarity(src, dst, "umeyama", weights=w)
+    assert rotation_angle(fit.rotation, truth.rotation) < 1e-8
+
+
+def test_irls_downweights_outliers():
+    case = synthesize_correspondences(np.random.default_rng(11), 3000, 0.1, 0.003)
+    irls = estimate_similarity(case.src, case.dst, "irls")
+    plain = estimate_similarity(case.src, case.dst, "umeyama")
+    err = lambda f: abs(f.scale / case.pose.scale - 1)  # noqa: E731
+    assert irls.iterations > 1
+    assert err(irls) < 0.5 * err(plain)
