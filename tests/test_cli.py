@@ -11,8 +11,12 @@ from mirascene.config import AlignConfig, field_docs
 
 
 def test_help_runs_as_a_console_command():
-    out = subprocess.run([sys.executable, "-m", "mirascene.cli", "--help"], capture_output=True,
-                         text=True, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "mirascene.cli", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert "demo" in out.stdout
 
 
@@ -41,8 +45,15 @@ def test_demo_prints_tables_and_writes_json(tmp_path, capsys):
     assert all(0.0 <= r["mean_box_iou"] <= 1.0 for r in data["single_object"])
 
 
-@pytest.mark.parametrize("bad", [["demo", "--outliers", "1.5"], ["demo", "--noise", "loud"],
-                                 ["demo", "--trials", "0"], ["nonsense"]])  # fmt: skip
+@pytest.mark.parametrize(
+    "bad",
+    [
+        ["demo", "--outliers", "1.5"],
+        ["demo", "--noise", "loud"],
+        ["demo", "--trials", "0"],
+        ["nonsense"],
+    ],
+)
 def test_bad_arguments_exit_non_zero(bad):
     with pytest.raises(SystemExit) as exc:
         main(bad)

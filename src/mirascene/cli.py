@@ -33,14 +33,17 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, title: str)
         help_text = f"{docs[f.name]} (default: {f.default})".replace("%", "%%")
         if typing.get_origin(hint) is tuple:
             (elem, *_) = typing.get_args(hint)
-            group.add_argument(flag, type=elem, nargs="+", default=None, help=help_text,
-                               metavar=f.name.upper())  # fmt: skip
+            group.add_argument(
+                flag, type=elem, nargs="+", default=None, help=help_text, metavar=f.name.upper()
+            )
         elif hint is bool:
-            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
-                               help=help_text)  # fmt: skip
+            group.add_argument(
+                flag, action=argparse.BooleanOptionalAction, default=None, help=help_text
+            )
         else:
-            group.add_argument(flag, type=hint, default=None, help=help_text,
-                               metavar=f.name.upper())  # fmt: skip
+            group.add_argument(
+                flag, type=hint, default=None, help=help_text, metavar=f.name.upper()
+            )
 
 
 def config_from_args(base, args: argparse.Namespace):
@@ -93,20 +96,38 @@ def build_parser() -> argparse.ArgumentParser:
         description="Synthesise objects, random poses and paper-like noisy correspondences "
         "with gross outliers; recover each pose with every solver; print errors and times.",
     )
-    demo.add_argument("--preset", choices=("paper", "tiny"), default="paper",
-                      help="named configuration (default: paper)")  # fmt: skip
+    demo.add_argument(
+        "--preset",
+        choices=("paper", "tiny"),
+        default="paper",
+        help="named configuration (default: paper)",
+    )
     demo.add_argument("--trials", type=_positive_int, default=20, help="objects (default: 20)")
-    demo.add_argument("--points", type=_positive_int, default=3000,
-                      help="correspondences per object (default: 3000)")  # fmt: skip
-    demo.add_argument("--outliers", type=_fraction, default=0.3,
-                      help="fraction of gross outliers (default: 0.3)")  # fmt: skip
-    demo.add_argument("--noise", type=_noise, default="paper",
-                      help="'paper' (long-tailed, median 0.046 of the object diagonal) or a "
-                      "Gaussian sigma in object diagonals (default: paper)")  # fmt: skip
-    demo.add_argument("--objects", type=_positive_int, default=6,
-                      help="objects per shared-up scene (default: 6)")  # fmt: skip
-    demo.add_argument("--data-seed", type=int, default=0,
-                      help="seed of the synthetic objects and poses (default: 0)")  # fmt: skip
+    demo.add_argument(
+        "--points",
+        type=_positive_int,
+        default=3000,
+        help="correspondences per object (default: 3000)",
+    )
+    demo.add_argument(
+        "--outliers", type=_fraction, default=0.3, help="fraction of gross outliers (default: 0.3)"
+    )
+    demo.add_argument(
+        "--noise",
+        type=_noise,
+        default="paper",
+        help="'paper' (long-tailed, median 0.046 of the object diagonal) or a "
+        "Gaussian sigma in object diagonals (default: paper)",
+    )
+    demo.add_argument(
+        "--objects", type=_positive_int, default=6, help="objects per shared-up scene (default: 6)"
+    )
+    demo.add_argument(
+        "--data-seed",
+        type=int,
+        default=0,
+        help="seed of the synthetic objects and poses (default: 0)",
+    )
     demo.add_argument("--json", metavar="FILE", help="also write the summary as JSON")
     add_config_arguments(demo, AlignConfig, "alignment")
     return parser
@@ -117,19 +138,29 @@ def _run_demo(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(align_preset(args.preset), args)
     noise = "paper-like long-tailed" if args.noise == "paper" else f"Gaussian sigma {args.noise}"
-    print(f"mira-scene demo: robust Sim(3) alignment, {args.trials} objects x {args.points} "
-          f"correspondences, {noise} noise, {args.outliers:.0%} gross outliers, seed {args.data_seed}")  # fmt: skip
-    summary = run_alignment_demo(args.trials, args.points, args.outliers, args.noise,
-                                 args.objects, args.data_seed, cfg)  # fmt: skip
+    print(
+        f"mira-scene demo: robust Sim(3) alignment, {args.trials} objects x {args.points} "
+        f"correspondences, {noise} noise, {args.outliers:.0%} gross outliers, seed {args.data_seed}"
+    )
+    summary = run_alignment_demo(
+        args.trials, args.points, args.outliers, args.noise, args.objects, args.data_seed, cfg
+    )
     print("\nSingle objects (medians; box 3D-IoU is the mean):\n")
     print(format_table(summary["single_object"]))
-    print(f"\nScenes of {args.objects} objects sharing one up direction "
-          f"({max(args.points // 10, 50)} correspondences each):\n")  # fmt: skip
+    print(
+        f"\nScenes of {args.objects} objects sharing one up direction "
+        f"({max(args.points // 10, 50)} correspondences each):\n"
+    )
     print(format_table(summary["shared_up"]))
     if args.json:
-        write_text_atomic(args.json, json.dumps({"args": {k: v for k, v in vars(args).items()
-                                                          if k != "func"},
-                                                 **summary}, indent=2, default=str))  # fmt: skip
+        write_text_atomic(
+            args.json,
+            json.dumps(
+                {"args": {k: v for k, v in vars(args).items() if k != "func"}, **summary},
+                indent=2,
+                default=str,
+            ),
+        )
         print(f"\nwrote {args.json}")
     return 0
 

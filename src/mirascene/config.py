@@ -11,6 +11,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import itertools
 import textwrap
 from dataclasses import dataclass
 from functools import cache
@@ -52,8 +53,9 @@ class AlignConfig:
     max_iterations: int = 1000
     """Upper bound on scored hypotheses (the paper gives none). The early stop ends most runs
     sooner; it binds when fewer than about 40% of the pairs are inliers."""
-    batch_size: int = 250
-    """Hypotheses generated and scored together in one vectorised step."""
+    batch_size: int = 125
+    """Hypotheses generated and scored together in the first vectorised step; the next step
+    takes all that the early-stop bound still asks for (scoring runs in cache-sized blocks)."""
     refinements: int = 5
     """``L``: inlier refit rounds after RANSAC, stopped early when the inlier count stops growing."""
     min_inliers: int = 10
@@ -95,7 +97,7 @@ def field_docs(cls: type) -> dict[str, str]:
     except (OSError, TypeError):
         return docs
     body = tree.body[0].body  # type: ignore[attr-defined]
-    for node, nxt in zip(body, body[1:]):
+    for node, nxt in itertools.pairwise(body):
         if (
             isinstance(node, ast.AnnAssign)
             and isinstance(node.target, ast.Name)

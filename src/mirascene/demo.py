@@ -102,21 +102,39 @@ def shared_up_trials(
     for k in range(trials):
         rng = np.random.default_rng([seed, 10_000 + k])
         up = random_rotation(rng)
-        cases = [synthesize_correspondences(rng, points, outlier_ratio, noise,
-                                            pose=random_pose(rng, up=up))
-                 for _ in range(objects)]  # fmt: skip
+        cases = [
+            synthesize_correspondences(
+                rng, points, outlier_ratio, noise, pose=random_pose(rng, up=up)
+            )
+            for _ in range(objects)
+        ]
         t0 = time.perf_counter()
         fits = [estimate_similarity(c.src, c.dst, "ransac", config=cfg) for c in cases]
         t_ind = time.perf_counter() - t0
-        joint = estimate_joint_similarity([c.src for c in cases], [c.dst for c in cases],
-                                          initial=fits, config=cfg)  # fmt: skip
+        joint = estimate_joint_similarity(
+            [c.src for c in cases], [c.dst for c in cases], initial=fits, config=cfg
+        )
         t_joint = time.perf_counter() - t0
         for c, f, j in zip(cases, fits, joint.fits):
             corners = box_corners(c.boxes)
-            out.append(TrialResult("ransac (per object)", k, pose_error(f.transform, c.pose,
-                                   corners), t_ind / objects, f.inlier_ratio))  # fmt: skip
-            out.append(TrialResult("joint shared-up", k, pose_error(j.transform, c.pose,
-                                   corners), t_joint / objects, j.inlier_ratio))  # fmt: skip
+            out.append(
+                TrialResult(
+                    "ransac (per object)",
+                    k,
+                    pose_error(f.transform, c.pose, corners),
+                    t_ind / objects,
+                    f.inlier_ratio,
+                )
+            )
+            out.append(
+                TrialResult(
+                    "joint shared-up",
+                    k,
+                    pose_error(j.transform, c.pose, corners),
+                    t_joint / objects,
+                    j.inlier_ratio,
+                )
+            )
     return out
 
 
@@ -126,14 +144,16 @@ def summarize(results: Sequence[TrialResult]) -> list[dict]:
     for method in dict.fromkeys(r.method for r in results):
         rs = [r for r in results if r.method == method]
         err = {k: float(np.median([asdict(r.error)[k] for r in rs])) for k in asdict(rs[0].error)}
-        rows.append({
-            "method": method,
-            "n": len(rs),
-            **err,
-            "mean_box_iou": float(np.mean([r.error.box_iou for r in rs])),
-            "median_ms": 1e3 * float(np.median([r.seconds for r in rs])),
-            "inlier_ratio": float(np.median([r.inlier_ratio for r in rs])),
-        })  # fmt: skip
+        rows.append(
+            {
+                "method": method,
+                "n": len(rs),
+                **err,
+                "mean_box_iou": float(np.mean([r.error.box_iou for r in rs])),
+                "median_ms": 1e3 * float(np.median([r.seconds for r in rs])),
+                "inlier_ratio": float(np.median([r.inlier_ratio for r in rs])),
+            }
+        )
     return rows
 
 
@@ -151,10 +171,15 @@ COLUMNS = (
 def format_table(rows: Sequence[Mapping], columns=COLUMNS) -> str:
     """A Markdown table of summary rows (medians, mean 3D-IoU)."""
     head = [title for _, title, _ in columns]
-    body = [[fmt.format(r[key]).replace("%", " %") if key == "scale_rel" else fmt.format(r[key])
-             for key, _, fmt in columns] for r in rows]  # fmt: skip
+    body = [
+        [
+            fmt.format(r[key]).replace("%", " %") if key == "scale_rel" else fmt.format(r[key])
+            for key, _, fmt in columns
+        ]
+        for r in rows
+    ]
     widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
-    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731
+    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
     return "\n".join([line(head), sep, *(line(b) for b in body)])
 
@@ -171,8 +196,11 @@ def run_alignment_demo(
     """Run both parts of the demo and return their summary rows."""
     cases = make_object_cases(trials, points, outlier_ratio, noise, seed)
     single = summarize(single_object_trials(cases, default_solvers(config)))
-    joint = summarize(shared_up_trials(max(trials // 4, 1), objects, max(points // 10, 50),
-                                       outlier_ratio, noise, seed, config))  # fmt: skip
+    joint = summarize(
+        shared_up_trials(
+            max(trials // 4, 1), objects, max(points // 10, 50), outlier_ratio, noise, seed, config
+        )
+    )
     return {"single_object": single, "shared_up": joint}
 
 

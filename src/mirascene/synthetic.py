@@ -159,14 +159,111 @@ def synthesize_correspondences(
     return SyntheticCorrespondences(src, dst, pose, outliers, boxes)
 
 
+@dataclass(frozen=True)
+class SyntheticScene:
+    """Full-image maps of several posed box objects, z-buffered, as the pipeline sees them."""
+
+    intrinsics: np.ndarray
+    """``(3, 3)`` pinhole intrinsics."""
+    depth: np.ndarray
+    """``(H, W)`` depth ``d = -Z`` (objects in front of a background plane)."""
+    pcm: np.ndarray
+    """``(H, W, 3)`` point map, the unprojected depth."""
+    ccms: np.ndarray
+    """``(K, H, W, 3)`` canonical coordinates seen at each pixel, zero elsewhere."""
+    masks: np.ndarray
+    """``(K, H, W)`` bool visible masks."""
+    poses: tuple[Sim3, ...]
+    boxes: tuple[np.ndarray, ...]
+
+
+def synthesize_scene(
+    rng: np.random.Generator,
+    objects: int = 10,
+    size: int = 518,
+    fov_deg: float = 60.0,
+    samples_per_pixel: float = 6.0,
+    ccm_noise: str | float = 0.0,
+) -> SyntheticScene:
+    """A ``size x size`` view of ``objects`` random box objects sharing an up direction, spread
+    over the view in front of a background plane, rendered by z-buffered point splatting.
+
+    Each visible pixel holds the nearest surface sample; its PCM value is the unprojection of
+    that sample's depth at the pixel centre (so the CCM / PCM pair is exact up to sub-pixel
+    position). ``ccm_noise`` corrupts the CCM with :func:`paper_like_errors` (``"paper"``, in
+    canonical units for the cube's diagonal) or a Gaussian sigma.
+    """
+    from mirascene.geometry.camera import intrinsics_from_fov, project_points, unproject_depth
+
+    k_mat = intrinsics_from_fov(np.deg2rad(fov_deg), size, size)
+    up = _tilt(rng, 15) @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # canonical Z -> +Y
+    grid = int(np.ceil(np.sqrt(objects)))
+    far = 7.0
+    depth = np.full((size, size), far)
+    owner = np.full((size, size), -1)
+    surface = np.zeros((size, size, 3))
+    poses, boxes = [], []
+    tan = np.tan(np.deg2rad(fov_deg) / 2)
+    for k in range(objects):
+        b = random_box_object(rng)
+        dist = rng.uniform(3.0, 6.0)
+        gx, gy = (k % grid + 0.5) / grid * 2 - 1, (k // grid + 0.5) / grid * 2 - 1
+        centre = np.array([gx * 0.8 * tan * dist, -gy * 0.8 * tan * dist, -dist])
+        scale = rng.uniform(0.8, 1.4) * 2 * tan * dist / grid
+        pose = Sim3(scale, up @ rotation_z(rng.uniform(0, 2 * np.pi)), centre)
+        area = size * size * (scale / (2 * tan * dist)) ** 2
+        pts = sample_box_surface(rng, b, int(area * samples_per_pixel * 3) + 1000)
+        cam = pose.apply(pts)
+        proj = project_points(cam, k_mat)
+        col, row = np.floor(proj.uv[:, 0]).astype(int), np.floor(proj.uv[:, 1]).astype(int)
+        keep = proj.in_front & (row >= 0) & (row < size) & (col >= 0) & (col < size)
+        row, col, d, pts = row[keep], col[keep], proj.depth[keep], pts[keep]
+        flat = row * size + col
+        order = np.lexsort((d, flat))  # nearest sample first within each pixel
+        first = np.unique(flat[order], return_index=True)[1]
+        sel = order[first]
+        flat, d = flat[sel], d[sel]
+        nearer = d < depth.reshape(-1)[flat]
+        flat, d, pts = flat[nearer], d[nearer], pts[sel][nearer]
+        depth.reshape(-1)[flat] = d
+        owner.reshape(-1)[flat] = k
+        surface.reshape(-1, 3)[flat] = pts
+        poses.append(pose)
+        boxes.append(b)
+    masks = owner[None] == np.arange(objects)[:, None, None]
+    ccms = np.where(masks[..., None], surface[None], 0.0)
+    if ccm_noise == "paper" or ccm_noise:
+        n = int(masks.sum())
+        err = (
+            paper_like_errors(rng, n, np.sqrt(3.0))
+            if ccm_noise == "paper"
+            else rng.standard_normal((n, 3)) * float(ccm_noise)
+        )
+        ccms[masks] += err
+    return SyntheticScene(
+        k_mat, depth, unproject_depth(depth, k_mat), ccms, masks, tuple(poses), tuple(boxes)
+    )
+
+
+def _tilt(rng: np.random.Generator, max_deg: float) -> np.ndarray:
+    """A rotation by at most ``max_deg`` about a random horizontal axis (camera pitch/roll)."""
+    from mirascene.geometry.transforms import axis_angle_to_matrix
+
+    phi = rng.uniform(0, 2 * np.pi)
+    axis = np.array([np.cos(phi), 0.0, np.sin(phi)])
+    return axis_angle_to_matrix(axis * np.deg2rad(rng.uniform(0, max_deg)))
+
+
 __all__ = [
     "PAPER_ERROR_MEDIAN",
     "PAPER_ERROR_QUANTILES",
     "PAPER_ERROR_SIGMA",
     "SyntheticCorrespondences",
+    "SyntheticScene",
     "paper_like_errors",
     "random_box_object",
     "random_pose",
     "sample_box_surface",
     "synthesize_correspondences",
+    "synthesize_scene",
 ]

@@ -236,8 +236,8 @@ class Correspondences:
 
 
 __all__ = [
-    "CropBox",
     "Correspondences",
+    "CropBox",
     "FitStatus",
     "JointFit",
     "ObjectCrop",

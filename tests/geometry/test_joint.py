@@ -14,8 +14,10 @@ EZ = np.array([0.0, 0.0, 1.0])
 def scene(seed, objects, points, outliers, noise):
     rng = np.random.default_rng(seed)
     up = random_rotation(rng)
-    cases = [synthesize_correspondences(rng, points, outliers, noise, pose=random_pose(rng, up=up))
-             for _ in range(objects)]  # fmt: skip
+    cases = [
+        synthesize_correspondences(rng, points, outliers, noise, pose=random_pose(rng, up=up))
+        for _ in range(objects)
+    ]
     return up[:, 2], cases
 
 
@@ -51,8 +53,9 @@ def test_joint_beats_per_object_fits_when_noisy():
     for seed in range(6):
         _, cases = scene(100 + seed, 6, 300, 0.3, "paper")
         fits = [estimate_similarity(c.src, c.dst) for c in cases]
-        joint = estimate_joint_similarity([c.src for c in cases], [c.dst for c in cases],
-                                          initial=fits)  # fmt: skip
+        joint = estimate_joint_similarity(
+            [c.src for c in cases], [c.dst for c in cases], initial=fits
+        )
         ind += [rotation_angle(f.rotation, c.pose.rotation) for f, c in zip(fits, cases)]
         jnt += [rotation_angle(f.rotation, c.pose.rotation) for f, c in zip(joint.fits, cases)]
     assert np.mean(jnt) < 0.8 * np.mean(ind)

@@ -32,8 +32,9 @@ def test_quaternions_match_scipy(seed):
 
 def test_random_rotations_are_uniform_rotations():
     r = random_rotation(np.random.default_rng(0), 20000)
-    np.testing.assert_allclose(r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape),
-                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape), atol=1e-12
+    )
     np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-12)
     # Haar measure: E[R] = 0 and the angle has density (1 - cos a) / pi, mean pi/2 + 2/pi.
     np.testing.assert_allclose(r.mean(0), 0.0, atol=0.02)
@@ -45,8 +46,9 @@ def test_random_rotations_are_uniform_rotations():
 def test_axis_angle_and_angle_match_scipy(seed):
     rng = np.random.default_rng(seed)
     v = rng.standard_normal((8, 3)) * rng.uniform(0, 3, (8, 1))
-    np.testing.assert_allclose(axis_angle_to_matrix(v), Rotation.from_rotvec(v).as_matrix(),
-                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        axis_angle_to_matrix(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-12
+    )
     a, b = random_rotation(rng, 8), random_rotation(rng, 8)
     ref = (Rotation.from_matrix(a).inv() * Rotation.from_matrix(b)).magnitude()
     np.testing.assert_allclose(rotation_angle(a, b), ref, atol=1e-9)

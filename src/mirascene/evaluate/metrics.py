@@ -27,8 +27,12 @@ def aabb_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     boxes are empty."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    inter = np.prod(np.clip(np.minimum(a[..., 1, :], b[..., 1, :])
-                            - np.maximum(a[..., 0, :], b[..., 0, :]), 0, None), axis=-1)  # fmt: skip
+    inter = np.prod(
+        np.clip(
+            np.minimum(a[..., 1, :], b[..., 1, :]) - np.maximum(a[..., 0, :], b[..., 0, :]), 0, None
+        ),
+        axis=-1,
+    )
     vol_a = np.prod(np.clip(a[..., 1, :] - a[..., 0, :], 0, None), axis=-1)
     vol_b = np.prod(np.clip(b[..., 1, :] - b[..., 0, :], 0, None), axis=-1)
     union = vol_a + vol_b - inter

@@ -14,82 +14,24 @@ One entry point, :func:`estimate_similarity`, fits ``dst ~ s R src + t`` (``src`
 
 Hypotheses are scored many at once: for ``A = sR``, the squared residual expands into
 ``|b|^2 + s^2 |a|^2 + |t|^2 + 2 (A^T t).a - 2 t.b - 2 b^T A a``, linear in 18 per-pair features,
-so scoring ``K`` hypotheses over ``N`` pairs is one ``(N, 18) x (18, K)`` matrix product.
+so scoring ``K`` hypotheses over ``N`` pairs is one ``(K, 18) x (18, N)`` matrix product; the
+hypotheses themselves come from the batched closed form of
+:func:`mirascene.geometry.closed_form.horn_similarity`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
 from mirascene.config import AlignConfig
+from mirascene.geometry.closed_form import SimilarityBatch, horn_similarity, umeyama
 from mirascene.types import FitStatus, ResidualStats, Sim3, SimilarityFit
 
 Method = Literal["ransac", "umeyama", "irls"]
 METHODS: tuple[str, ...] = ("ransac", "umeyama", "irls")
-
-
-@dataclass(frozen=True)
-class SimilarityBatch:
-    """A batch of similarity transforms ``(...)`` from :func:`umeyama`."""
-
-    scale: np.ndarray
-    """``(...)``, positive where not degenerate."""
-    rotation: np.ndarray
-    """``(..., 3, 3)``, ``det = +1``."""
-    translation: np.ndarray
-    """``(..., 3)``."""
-    degenerate: np.ndarray
-    """``(...)`` bool: the pairs do not determine the transform (collinear, coincident or
-    zero-weight points); such entries hold the identity."""
-
-
-def umeyama(
-    src: np.ndarray,
-    dst: np.ndarray,
-    weights: np.ndarray | None = None,
-    rank_tol: float = 1e-9,
-) -> SimilarityBatch:
-    """Weighted least-squares similarity ``argmin sum_i w_i ||dst_i - (s R src_i + t)||^2``.
-
-    Batched over leading dimensions: ``src, dst (..., N, 3)``, ``weights (..., N)``.
-    With weighted means ``mu``, centred points ``x, y``, ``sigma^2 = sum w |x|^2 / W`` and
-    ``Sigma = sum w y x^T / W = U D V^T``: ``R = U S V^T`` with ``S = diag(1, 1, det(U) det(V))``
-    (never a reflection), ``s = tr(D S) / sigma^2``, ``t = mu_y - s R mu_x`` (Umeyama 1991,
-    eqs. 40-42). A batch entry is degenerate when the second singular value of ``Sigma`` is
-    below ``rank_tol`` times the first (the rotation is then not determined).
-    """
-    src = np.asarray(src, dtype=np.float64)
-    dst = np.asarray(dst, dtype=np.float64)
-    if weights is None:
-        w = np.ones(src.shape[:-1])
-    else:
-        w = np.asarray(weights, dtype=np.float64)
-    total = w.sum(-1)
-    safe_total = np.where(total > 0, total, 1.0)
-    wn = (w / safe_total[..., None])[..., None, :]  # (..., 1, N), sums to one
-    mu_s = (wn @ src)[..., 0, :]
-    mu_d = (wn @ dst)[..., 0, :]
-    xs = src - mu_s[..., None, :]
-    xd = dst - mu_d[..., None, :]
-    var_s = (wn[..., 0, :] * (xs * xs).sum(-1)).sum(-1)
-    cov = np.swapaxes(xd * wn[..., 0, :, None], -1, -2) @ xs  # sum_i w_i y_i x_i^T / W
-    u, d, vt = np.linalg.svd(cov)
-    sign = np.sign(np.linalg.det(u) * np.linalg.det(vt))
-    sign = np.where(sign == 0, 1.0, sign)
-    u = u * np.stack([np.ones_like(sign), np.ones_like(sign), sign], axis=-1)[..., None, :]
-    rot = u @ vt
-    trace = d[..., 0] + d[..., 1] + sign * d[..., 2]
-    degenerate = (total <= 0) | (var_s <= 0) | ~(d[..., 1] > rank_tol * d[..., 0])
-    degenerate |= ~np.isfinite(trace) | ~(trace > 0)
-    scale = np.where(degenerate, 1.0, trace / np.where(var_s > 0, var_s, 1.0))
-    rot = np.where(degenerate[..., None, None], np.eye(3), rot)
-    trans = mu_d - scale[..., None] * (rot @ mu_s[..., None])[..., 0]
-    trans = np.where(degenerate[..., None], 0.0, trans)
-    return SimilarityBatch(scale, rot, trans, degenerate)
 
 
 def ransac_iterations(inlier_ratio: float, sample_size: int, success: float) -> float:
@@ -155,23 +97,24 @@ def estimate_similarity(
     if threshold is not None and not (np.isfinite(threshold) and threshold > 0):
         raise ValueError(f"threshold must be a positive number, got {threshold}")
     if n_usable < minimum:
-        return _result(Sim3.identity(), src, dst, usable, 0.0, 0, 0, "insufficient", method)
+        return summarize_fit(Sim3.identity(), src, dst, usable, 0.0, 0, 0, "insufficient", method)
     delta = float(threshold) if threshold is not None else adaptive_threshold(d_u, cfg.alpha)
     full = umeyama(s_u, d_u, w_u)
     if bool(full.degenerate) or delta <= 0:
-        return _result(Sim3.identity(), src, dst, usable, delta, 0, 0, "degenerate", method)
+        return summarize_fit(Sim3.identity(), src, dst, usable, delta, 0, 0, "degenerate", method)
     if method == "umeyama":
-        return _result(_sim3(full), src, dst, usable, delta, 0, 0, "ok", method)
+        return summarize_fit(_sim3(full), src, dst, usable, delta, 0, 0, "ok", method)
     if method == "irls":
         transform, iters = _irls(s_u, d_u, w_u, _sim3(full), delta, cfg)
         refinements = 0
     else:
         rng = np.random.default_rng(cfg.seed if seed is None else seed)
         transform, iters, refinements = _ransac(s_u, d_u, delta, cfg, rng)
-    fit = _result(transform, src, dst, usable, delta, iters, refinements, "ok", method)
+    fit = summarize_fit(transform, src, dst, usable, delta, iters, refinements, "ok", method)
     if int(fit.inliers.sum()) < cfg.min_inliers:
-        return _result(transform, src, dst, usable, delta, iters, refinements, "insufficient",
-                       method)  # fmt: skip
+        return summarize_fit(
+            transform, src, dst, usable, delta, iters, refinements, "insufficient", method
+        )
     return fit
 
 
@@ -205,19 +148,21 @@ def _ransac(
     best_count, best = -1, None
     scored, needed = 0, float(cfg.max_iterations)
     while scored < needed:
-        k = int(min(cfg.batch_size, max(1.0, needed - scored)))
+        # A first small batch, then all the early stop still asks for in one vectorised step.
+        k = int(min(cfg.batch_size if scored == 0 else needed - scored, needed - scored))
         picks = rng.integers(0, n, size=(k, cfg.sample_size))
-        hyp = umeyama(a[picks], b[picks], rank_tol=1e-4)
-        counts = np.count_nonzero(feats @ _score_coefficients(hyp) < thr2, axis=0)
+        hyp = horn_similarity(a[picks], b[picks])
+        counts = _count_inliers(_score_coefficients(hyp), feats, thr2)
         counts[hyp.degenerate] = -1
         j = int(np.argmax(counts))
         scored += k
         if counts[j] > best_count:
             best_count = int(counts[j])
             best = Sim3(float(hyp.scale[j]), hyp.rotation[j], hyp.translation[j])
-            needed = min(float(cfg.max_iterations),
-                         ransac_iterations(best_count / n, cfg.sample_size,
-                                           cfg.success_probability))  # fmt: skip
+            needed = min(
+                float(cfg.max_iterations),
+                ransac_iterations(best_count / n, cfg.sample_size, cfg.success_probability),
+            )
     if best is None or best_count <= 0:
         # No sample gave a usable hypothesis: fall back to the least-squares fit of all pairs.
         return _sim3(umeyama(src, dst)), scored, 0
@@ -238,30 +183,49 @@ def _ransac(
     return transform, scored, rounds
 
 
+def _count_inliers(
+    coeff: np.ndarray, feats: np.ndarray, thr2: np.float32, chunk: int = 64
+) -> np.ndarray:
+    """``(K,)`` number of pairs with squared residual below ``thr2`` for each hypothesis, in
+    blocks of ``chunk`` hypotheses so that the residual block stays in cache."""
+    k, n = coeff.shape[0], feats.shape[1]
+    block = np.empty((min(chunk, k), n), dtype=np.float32)
+    inside = np.empty(block.shape, dtype=bool)
+    counts = np.empty(k, dtype=np.int64)
+    acc = np.uint16 if n < 2**16 else np.int64  # narrow accumulator: several times faster
+    for i in range(0, k, chunk):
+        rows = slice(i, min(i + chunk, k))
+        m = rows.stop - rows.start
+        np.matmul(coeff[rows], feats, out=block[:m])
+        np.less(block[:m], thr2, out=inside[:m])
+        counts[rows] = inside[:m].view(np.uint8).sum(1, dtype=acc)
+    return counts
+
+
 def _score_features(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(N, 18)`` float32 features ``[|b|^2, |a|^2, 1, a, b, vec(b a^T)]`` of the pairs."""
+    """``(18, N)`` float32 features ``[|b|^2, |a|^2, 1, a, b, vec(b a^T)]`` of the pairs."""
     n = len(a)
-    f = np.empty((n, 18), dtype=np.float64)
-    f[:, 0] = (b * b).sum(1)
-    f[:, 1] = (a * a).sum(1)
-    f[:, 2] = 1.0
-    f[:, 3:6] = a
-    f[:, 6:9] = b
-    f[:, 9:18] = (b[:, :, None] * a[:, None, :]).reshape(n, 9)
+    f = np.empty((18, n), dtype=np.float64)
+    f[0] = (b * b).sum(1)
+    f[1] = (a * a).sum(1)
+    f[2] = 1.0
+    f[3:6] = a.T
+    f[6:9] = b.T
+    f[9:18] = (b[:, :, None] * a[:, None, :]).reshape(n, 9).T
     return f.astype(np.float32)
 
 
 def _score_coefficients(h: SimilarityBatch) -> np.ndarray:
-    """``(18, K)`` float32 coefficients so that ``features @ coeff`` is the squared residual."""
+    """``(K, 18)`` float32 coefficients: ``coeff @ features`` are the squared residuals."""
     k = h.scale.shape[0]
     big_a = h.scale[:, None, None] * h.rotation  # (K, 3, 3) = s R
-    c = np.empty((18, k), dtype=np.float64)
-    c[0] = 1.0
-    c[1] = h.scale**2
-    c[2] = (h.translation**2).sum(1)
-    c[3:6] = 2.0 * np.einsum("kij,ki->jk", big_a, h.translation)
-    c[6:9] = -2.0 * h.translation.T
-    c[9:18] = -2.0 * big_a.reshape(k, 9).T
+    c = np.empty((k, 18), dtype=np.float64)
+    c[:, 0] = 1.0
+    c[:, 1] = h.scale**2
+    c[:, 2] = (h.translation**2).sum(1)
+    c[:, 3:6] = 2.0 * (np.swapaxes(big_a, 1, 2) @ h.translation[:, :, None])[:, :, 0]
+    c[:, 6:9] = -2.0 * h.translation
+    c[:, 9:18] = -2.0 * big_a.reshape(k, 9)
     return c.astype(np.float32)
 
 
@@ -295,7 +259,7 @@ def _as_points(x: np.ndarray, name: str) -> np.ndarray:
     return arr
 
 
-def _result(
+def summarize_fit(
     transform: Sim3,
     src: np.ndarray,
     dst: np.ndarray,
@@ -306,7 +270,8 @@ def _result(
     status: FitStatus,
     method: str,
 ) -> SimilarityFit:
-    """Package a transform with its inliers and residual statistics over the usable pairs."""
+    """Package a transform as a :class:`SimilarityFit`: inliers (``r < delta``) and residual
+    statistics over the ``usable`` pairs (``(N,)`` bool); the others are never inliers."""
     r = np.full(len(src), np.inf)
     if usable.any():
         r[usable] = residuals(transform, src[usable], dst[usable])
@@ -324,8 +289,9 @@ def _result(
     else:
         stats = ResidualStats(0.0, 0.0, 0.0, 0.0, 0.0)
     ratio = float(inliers.sum() / ru.size) if ru.size else 0.0
-    return SimilarityFit(transform, inliers, ratio, stats, float(delta), iterations, refinements,
-                         status, method)  # fmt: skip
+    return SimilarityFit(
+        transform, inliers, ratio, stats, float(delta), iterations, refinements, status, method
+    )
 
 
 __all__ = [
@@ -335,5 +301,6 @@ __all__ = [
     "estimate_similarity",
     "ransac_iterations",
     "residuals",
+    "summarize_fit",
     "umeyama",
 ]

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from mirascene.config import AlignConfig
-from mirascene.geometry.align import _result, estimate_similarity, residuals
+from mirascene.geometry.align import estimate_similarity, residuals, summarize_fit
 from mirascene.geometry.transforms import axis_angle_to_matrix, rotation_between, rotation_z
 from mirascene.types import JointFit, Sim3, SimilarityFit
 
@@ -88,8 +88,10 @@ def estimate_joint_similarity(
     if len(sources) != len(targets):
         raise ValueError(f"got {len(sources)} sources and {len(targets)} targets")
     if initial is None:
-        initial = [estimate_similarity(s, t, "ransac", config=cfg, seed=seed)
-                   for s, t in zip(sources, targets)]  # fmt: skip
+        initial = [
+            estimate_similarity(s, t, "ransac", config=cfg, seed=seed)
+            for s, t in zip(sources, targets)
+        ]
     fits = list(initial)
     good = [k for k, f in enumerate(fits) if f.ok]
     if not good:
@@ -124,11 +126,29 @@ def estimate_joint_similarity(
         f = fit_given_up(s_in, t_in, r_up, deltas[j])
         angles[k] = f.angle
         ok = np.isfinite(s_all).all(1) & np.isfinite(t_all).all(1)
-        res = _result(_to_sim3(f, r_up), s_all, t_all, ok, deltas[j], fits[k].iterations,
-                      fits[k].refinements, "ok", "joint")  # fmt: skip
+        res = summarize_fit(
+            _to_sim3(f, r_up),
+            s_all,
+            t_all,
+            ok,
+            deltas[j],
+            fits[k].iterations,
+            fits[k].refinements,
+            "ok",
+            "joint",
+        )
         if int(res.inliers.sum()) < cfg.min_inliers:
-            res = _result(res.transform, s_all, t_all, ok, deltas[j], res.iterations,
-                          res.refinements, "insufficient", "joint")  # fmt: skip
+            res = summarize_fit(
+                res.transform,
+                s_all,
+                t_all,
+                ok,
+                deltas[j],
+                res.iterations,
+                res.refinements,
+                "insufficient",
+                "joint",
+            )
         out[k] = res
     return JointFit(tuple(out), up, angles, float(objective), "ok")
 
@@ -168,9 +188,16 @@ def _search_up(up0: np.ndarray, sets) -> tuple[np.ndarray, float]:
         r_up = rotation_between(_EZ, direction(v))
         return sum(fit_given_up(s, t, r_up, d).cost for s, t, d in sets)
 
-    res = minimize(cost, np.zeros(2), method="Nelder-Mead",
-                   options={"xatol": 1e-6, "fatol": 1e-9, "initial_simplex":
-                            np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]])})  # fmt: skip
+    res = minimize(
+        cost,
+        np.zeros(2),
+        method="Nelder-Mead",
+        options={
+            "xatol": 1e-6,
+            "fatol": 1e-9,
+            "initial_simplex": np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]]),
+        },
+    )
     up = direction(res.x)
     return up / np.linalg.norm(up), float(res.fun)
 

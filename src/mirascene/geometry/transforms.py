@@ -20,12 +20,18 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     w, x, y, z = np.moveaxis(q, -1, 0)
     r = np.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
         ],
         axis=-1,
-    )  # fmt: skip
+    )
     return r.reshape(q.shape[:-1] + (3, 3))
 
 
@@ -38,10 +44,14 @@ def matrix_to_quaternion(r: np.ndarray) -> np.ndarray:
     m = r.reshape(-1, 3, 3)
     tr = np.trace(m, axis1=1, axis2=2)
     cand = np.stack(
-        [tr, m[:, 0, 0] - m[:, 1, 1] - m[:, 2, 2], m[:, 1, 1] - m[:, 0, 0] - m[:, 2, 2],
-         m[:, 2, 2] - m[:, 0, 0] - m[:, 1, 1]],
+        [
+            tr,
+            m[:, 0, 0] - m[:, 1, 1] - m[:, 2, 2],
+            m[:, 1, 1] - m[:, 0, 0] - m[:, 2, 2],
+            m[:, 2, 2] - m[:, 0, 0] - m[:, 1, 1],
+        ],
         axis=1,
-    )  # fmt: skip
+    )
     k = np.argmax(cand, axis=1)
     q = np.empty((m.shape[0], 4))
     big = np.sqrt(np.maximum(1.0 + cand[np.arange(len(k)), k], 1e-300)) / 2  # |component k|
