@@ -57,7 +57,8 @@ class AlignConfig:
     """Hypotheses generated and scored together in the first vectorised step; the next step
     takes all that the early-stop bound still asks for (scoring runs in cache-sized blocks)."""
     refinements: int = 5
-    """``L``: inlier refit rounds after RANSAC, stopped early when the inlier count stops growing."""
+    """``L``: inlier refit rounds after RANSAC, stopped early once the inlier count stops
+    growing."""
     min_inliers: int = 10
     """``n_min``: a fit with fewer inliers is reported as ``insufficient``."""
     irls_iterations: int = 30

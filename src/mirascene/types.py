@@ -46,7 +46,7 @@ class Sim3:
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         """Map ``(..., 3)`` canonical points to the camera frame."""
-        return self.scale * points @ self.rotation.T + self.translation
+        return points @ (self.scale * self.rotation.T) + self.translation
 
     def inverse(self) -> Sim3:
         """The camera-to-canonical transform."""

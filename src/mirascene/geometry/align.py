@@ -28,6 +28,14 @@ import numpy as np
 
 from mirascene.config import AlignConfig
 from mirascene.geometry.closed_form import SimilarityBatch, horn_similarity, umeyama
+from mirascene.geometry.points import (
+    column_extent,
+    column_mean,
+    finite_rows,
+    quantiles,
+    row_norms,
+    row_sqnorms,
+)
 from mirascene.types import FitStatus, ResidualStats, Sim3, SimilarityFit
 
 Method = Literal["ransac", "umeyama", "irls"]
@@ -81,7 +89,7 @@ def estimate_similarity(
         raise ValueError(f"src and dst must have the same shape, got {src.shape} and {dst.shape}")
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    usable = np.isfinite(src).all(1) & np.isfinite(dst).all(1)
+    usable = finite_rows(src) & finite_rows(dst)
     w = None
     if weights is not None:
         w = np.asarray(weights, dtype=np.float64).reshape(-1)
@@ -121,12 +129,13 @@ def estimate_similarity(
 def adaptive_threshold(dst: np.ndarray, alpha: float) -> float:
     """``delta = alpha ||max(P) - min(P)||_2``: the inlier threshold scaled by the diagonal of
     the camera points' bounding box (scale-invariant for non-metric depth)."""
-    return float(alpha * np.linalg.norm(dst.max(0) - dst.min(0)))
+    lo, hi = column_extent(dst)
+    return float(alpha * np.linalg.norm(hi - lo))
 
 
 def residuals(transform: Sim3, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """``(N,)`` Euclidean residuals ``||dst_i - (s R src_i + t)||``."""
-    return np.linalg.norm(dst - transform.apply(src), axis=-1)
+    return row_norms(dst - transform.apply(src))
 
 
 def _ransac(
@@ -139,9 +148,9 @@ def _ransac(
         src, dst = src[keep], dst[keep]
     n = len(src)
     # Score in a normalised frame (centred, unit RMS) so float32 keeps ample precision.
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    sc_s = math.sqrt(max(float(((src - mu_s) ** 2).sum(1).mean()), 1e-300))
-    sc_d = math.sqrt(max(float(((dst - mu_d) ** 2).sum(1).mean()), 1e-300))
+    mu_s, mu_d = column_mean(src), column_mean(dst)
+    sc_s = math.sqrt(max(float(row_sqnorms(src - mu_s).mean()), 1e-300))
+    sc_d = math.sqrt(max(float(row_sqnorms(dst - mu_d).mean()), 1e-300))
     a, b = (src - mu_s) / sc_s, (dst - mu_d) / sc_d
     feats = _score_features(a, b)
     thr2 = np.float32((delta / sc_d) ** 2)
@@ -206,8 +215,8 @@ def _score_features(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``(18, N)`` float32 features ``[|b|^2, |a|^2, 1, a, b, vec(b a^T)]`` of the pairs."""
     n = len(a)
     f = np.empty((18, n), dtype=np.float64)
-    f[0] = (b * b).sum(1)
-    f[1] = (a * a).sum(1)
+    f[0] = row_sqnorms(b)
+    f[1] = row_sqnorms(a)
     f[2] = 1.0
     f[3:6] = a.T
     f[6:9] = b.T
@@ -233,9 +242,9 @@ def _irls(src, dst, w, init: Sim3, delta: float, cfg: AlignConfig) -> tuple[Sim3
     """Huber IRLS: weights ``min(1, delta / r_i)`` times the user weights, refit until the
     Huber cost ``sum rho(r_i)`` changes by less than ``irls_tolerance`` (relative)."""
     base = np.ones(len(src)) if w is None else w
-    transform, prev = init, math.inf
-    it = 0
-    for it in range(1, cfg.irls_iterations + 1):
+    transform, prev, rounds = init, math.inf, 0
+    while rounds < cfg.irls_iterations:
+        rounds += 1
         r = residuals(transform, src, dst)
         cost = float((base * np.where(r <= delta, 0.5 * r**2, delta * (r - 0.5 * delta))).sum())
         if abs(prev - cost) <= cfg.irls_tolerance * max(cost, 1e-300):
@@ -245,7 +254,7 @@ def _irls(src, dst, w, init: Sim3, delta: float, cfg: AlignConfig) -> tuple[Sim3
         if bool(fit.degenerate):
             break
         transform = _sim3(fit)
-    return transform, it
+    return transform, rounds
 
 
 def _sim3(batch: SimilarityBatch) -> Sim3:
@@ -278,7 +287,7 @@ def summarize_fit(
     inliers = usable & (r < delta)
     ru = r[usable]
     if ru.size:
-        median, p90 = np.percentile(ru, [50, 90])
+        median, p90 = quantiles(ru, (0.5, 0.9))
         stats = ResidualStats(
             mean=float(ru.mean()),
             median=float(median),

@@ -1,4 +1,4 @@
-"""Pinhole camera maths in the conventions of DESIGN.md (OpenGL camera frame, pixel centres at +0.5).
+"""Pinhole camera maths in the conventions of DESIGN.md (OpenGL frame, pixel centres at +0.5).
 
 Camera frame: +X right, +Y up, -Z forward; a point at depth ``d > 0`` has ``Z = -d``. Pixels:
 ``(u, v)`` with ``u`` to the right and ``v`` down, pixel ``(i, j)`` (row, column) covers
@@ -78,7 +78,7 @@ def intrinsics_from_fov(fov_x: float | np.ndarray, width: int, height: int) -> n
     if width <= 0 or height <= 0:
         raise ValueError(f"image size must be positive, got width={width}, height={height}")
     f = (width / 2.0) / np.tan(fov / 2.0)
-    k = np.zeros(fov.shape + (3, 3))
+    k = np.zeros((*fov.shape, 3, 3))
     k[..., 0, 0] = f
     k[..., 1, 1] = f
     k[..., 0, 2] = width / 2.0

@@ -62,7 +62,7 @@ def umeyama(
     mu_d = (wn @ dst)[..., 0, :]
     xs = src - mu_s[..., None, :]
     xd = dst - mu_d[..., None, :]
-    var_s = (wn[..., 0, :] * (xs * xs).sum(-1)).sum(-1)
+    var_s = (wn @ (xs * xs))[..., 0, :].sum(-1)
     cov = np.swapaxes(xd * wn[..., 0, :, None], -1, -2) @ xs  # sum_i w_i y_i x_i^T / W
     u, d, vt = np.linalg.svd(cov)
     sign = np.sign(np.linalg.det(u) * np.linalg.det(vt))

@@ -208,7 +208,7 @@ def extract_correspondences(
     if ccm.ndim != 3 or ccm.shape[2] != 3:
         raise ValueError(f"ccm must be (H, W, 3), got shape {ccm.shape}")
     hw = ccm.shape[:2]
-    _check_shape("pcm", pcm.shape, hw + (3,), ccm.shape)
+    _check_shape("pcm", pcm.shape, (*hw, 3), ccm.shape)
     _check_shape("mask", mask.shape, hw, ccm.shape)
     if ccm_valid is not None:
         ccm_valid = np.asarray(ccm_valid, dtype=bool)

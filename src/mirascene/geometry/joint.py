@@ -8,10 +8,10 @@ and centred pairs ``(x_i, y_i)`` of ``(c_i, q_i)``,
     sum_i y_i . Rz(theta) x_i = a cos(theta) + b sin(theta) + h,
     a = H_xx + H_yy,  b = H_yx - H_xy,  h = H_zz,  H = sum_i y_i x_i^T,
 
-so ``theta = atan2(b, a)``, ``g = sqrt(a^2 + b^2) + h``, ``s = g / sum |x_i|^2`` and the least-squares
-cost is ``sum |y_i|^2 - g^2 / sum |x_i|^2``. Only the two degrees of freedom of ``u`` are
-searched (Nelder-Mead on the tangent plane), alternating with inlier re-selection at each
-object's adaptive threshold, starting from the per-object RANSAC fits.
+so ``theta = atan2(b, a)``, ``g = sqrt(a^2 + b^2) + h``, ``s = g / sum |x_i|^2`` and the
+least-squares cost is ``sum |y_i|^2 - g^2 / sum |x_i|^2``. Only the two degrees of freedom of
+``u`` are searched (Nelder-Mead on the tangent plane), alternating with inlier re-selection at
+each object's adaptive threshold, starting from the per-object RANSAC fits.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from scipy.optimize import minimize
 
 from mirascene.config import AlignConfig
 from mirascene.geometry.align import estimate_similarity, residuals, summarize_fit
+from mirascene.geometry.points import column_mean, finite_rows
 from mirascene.geometry.transforms import axis_angle_to_matrix, rotation_between, rotation_z
 from mirascene.types import JointFit, Sim3, SimilarityFit
 
@@ -47,7 +48,7 @@ def fit_given_up(
     """Best ``(s, theta, t)`` with ``R = R_u Rz(theta)`` for pairs ``src, dst (N, 3)`` (module
     docstring); ``up_rotation`` is ``R_u (3, 3)``."""
     q = dst @ up_rotation  # rows q_i = R_u^T p_i
-    mc, mq = src.mean(0), q.mean(0)
+    mc, mq = column_mean(src), column_mean(q)
     x, y = src - mc, q - mq
     h = y.T @ x
     a, b = h[0, 0] + h[1, 1], h[1, 0] - h[0, 1]
@@ -58,7 +59,7 @@ def fit_given_up(
     scale = g / var if g > 0 and var > 0 else 1e-9
     cost = yy - max(g, 0.0) ** 2 / var if var > 0 else yy
     rot = up_rotation @ rotation_z(theta)
-    t = dst.mean(0) - scale * rot @ mc
+    t = column_mean(dst) - scale * rot @ mc
     return UpConstrainedFit(scale, theta, t, max(cost, 0.0) / (len(src) * delta**2))
 
 
@@ -97,7 +98,7 @@ def estimate_joint_similarity(
     if not good:
         return JointFit(tuple(fits), _EZ.copy(), np.zeros(len(fits)), float("inf"), "insufficient")
     pts = [(np.asarray(sources[k], float), np.asarray(targets[k], float)) for k in good]
-    usable = [np.isfinite(s).all(1) & np.isfinite(t).all(1) for s, t in pts]
+    usable = [finite_rows(s) & finite_rows(t) for s, t in pts]
     pts = [(s[u], t[u]) for (s, t), u in zip(pts, usable)]
     deltas = [fits[k].threshold for k in good]
     inliers = [residuals(fits[k].transform, s, t) < d for k, (s, t), d in zip(good, pts, deltas)]
@@ -125,7 +126,7 @@ def estimate_joint_similarity(
             s_in, t_in = pts[j]
         f = fit_given_up(s_in, t_in, r_up, deltas[j])
         angles[k] = f.angle
-        ok = np.isfinite(s_all).all(1) & np.isfinite(t_all).all(1)
+        ok = finite_rows(s_all) & finite_rows(t_all)
         res = summarize_fit(
             _to_sim3(f, r_up),
             s_all,
