@@ -13,7 +13,7 @@ gross outliers by default), measured side by side in one run:
 Writes ``benchmarks/results/align.json`` and prints Markdown tables. Threads are pinned to one
 (``--threads``) before NumPy and Open3D load, so both sides run on the same single core.
 
-    python benchmarks/align.py [--trials 30] [--points 3000] [--outliers 0.3] [--threads 1]
+    python benchmarks/align.py [--trials 100] [--points 3000] [--outliers 0.3] [--threads 1]
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import sys
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--trials", type=int, default=30, help="objects per condition")
+    p.add_argument("--trials", type=int, default=100, help="objects per condition")
     p.add_argument("--points", type=int, default=3000, help="correspondences per object")
     p.add_argument("--outliers", type=float, default=0.3, help="fraction of gross outliers")
     p.add_argument("--threads", type=int, default=1, help="BLAS / OpenMP threads (both sides)")

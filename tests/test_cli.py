@@ -37,7 +37,7 @@ def test_demo_prints_tables_and_writes_json(tmp_path, capsys):
     out = tmp_path / "demo.json"
     assert main(["demo", "--trials", "2", "--points", "400", "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    for method in ("umeyama", "ransac", "irls", "joint shared-up"):
+    for method in ("umeyama", "ransac", "irls", "joint shared-up (incl. RANSAC init)"):
         assert method in text
     data = json.loads(out.read_text())
     methods = [r["method"] for r in data["single_object"]]

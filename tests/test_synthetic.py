@@ -1,14 +1,23 @@
-"""The synthetic correspondences reproduce the paper's error profile."""
+"""Synthetic correspondences and scenes: the paper's error profile, exact maps, and an
+end-to-end pass of a scene through correspondences and alignment."""
 
 import numpy as np
 import pytest
 
+from mirascene.demo import box_corners
+from mirascene.evaluate.metrics import pose_error
+from mirascene.geometry import (
+    estimate_joint_similarity,
+    estimate_similarity,
+    extract_scene_correspondences,
+)
 from mirascene.synthetic import (
     PAPER_ERROR_QUANTILES,
     paper_like_errors,
     random_box_object,
     sample_box_surface,
     synthesize_correspondences,
+    synthesize_scene,
 )
 
 
@@ -41,3 +50,32 @@ def test_outliers_and_clean_pairs():
     clean = ~case.outliers
     np.testing.assert_allclose(case.dst[clean], case.pose.apply(case.src[clean]), atol=1e-12)
     assert case.pose.translation[2] < 0  # in front of the OpenGL camera
+
+
+def test_scene_maps_are_consistent_with_the_poses():
+    scene = synthesize_scene(np.random.default_rng(3), objects=4, size=128)
+    assert scene.masks.sum(axis=0).max() == 1  # visible masks are disjoint
+    lateral = scene.depth / scene.intrinsics[0, 0]  # one pixel in camera units at that depth
+    for ccm, mask, pose in zip(scene.ccms, scene.masks, scene.poses):
+        assert mask.sum() > 50
+        assert pose.rotation[:, 2] @ [0.0, 1.0, 0.0] > np.cos(np.deg2rad(15))  # upright
+        err = np.linalg.norm(pose.apply(ccm[mask]) - scene.pcm[mask], axis=1)
+        assert np.all(err <= lateral[mask] * 0.75)  # sub-pixel: the sample lies in its pixel
+        assert np.all(np.abs(ccm[mask]) <= 0.5)
+        assert np.all(ccm[~mask] == 0)
+
+
+def test_scene_end_to_end_through_correspondences_and_alignment():
+    scene = synthesize_scene(np.random.default_rng(4), objects=5, size=160, ccm_noise="paper")
+    corr = extract_scene_correspondences(scene.ccms, scene.pcm, scene.masks)
+    fits = [estimate_similarity(c.canonical, c.camera) for c in corr]
+    joint = estimate_joint_similarity(
+        [c.canonical for c in corr], [c.camera for c in corr], initial=fits
+    )
+    for fits_k in (fits, joint.fits):
+        ious = [
+            pose_error(f.transform, p, box_corners(b)).box_iou
+            for f, p, b in zip(fits_k, scene.poses, scene.boxes)
+        ]
+        assert all(f.ok for f in fits_k)
+        assert np.mean(ious) > 0.9

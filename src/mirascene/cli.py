@@ -172,13 +172,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        if args.command == "demo":
-            return _run_demo(args)
+        return _run_demo(args)  # the only command so far; argparse rejects unknown ones
     except (ValueError, OSError) as err:
         print(f"mira-scene {args.command}: error: {err}", file=sys.stderr)
         return 1
-    parser.error(f"unknown command {args.command}")
-    return 2
 
 
 if __name__ == "__main__":

@@ -37,6 +37,16 @@ class CorrespondenceConfig:
     edge_relax_factors: tuple[float, ...] = (2.0, 4.0)
     """Multipliers of ``tau_edge`` tried in turn when the filter removes too much."""
 
+    def __post_init__(self) -> None:
+        _require(self, "tau_origin", self.tau_origin >= 0, "must be >= 0")
+        _require(self, "edge_radius", self.edge_radius >= 0, "must be >= 0")
+        _require(self, "tau_edge", self.tau_edge > 0, "must be > 0")
+        _require(self, "edge_dilation", self.edge_dilation >= 0, "must be >= 0")
+        _require(self, "max_edge_removal", 0 <= self.max_edge_removal <= 1, "must be in [0, 1]")
+        _require(
+            self, "edge_relax_factors", all(f > 0 for f in self.edge_relax_factors), "must be > 0"
+        )
+
 
 @dataclass(frozen=True)
 class AlignConfig:
@@ -67,6 +77,25 @@ class AlignConfig:
     """IRLS stops when the relative change of the Huber cost falls below this."""
     seed: int = 0
     """Random seed of the RANSAC sampler (runs are deterministic for a seed)."""
+
+    def __post_init__(self) -> None:
+        _require(self, "sample_size", self.sample_size >= 3, "must be >= 3 (a Sim(3) needs 3)")
+        _require(self, "max_points", self.max_points >= self.sample_size, "must be >= sample_size")
+        _require(self, "alpha", 0 < self.alpha < float("inf"), "must be a positive number")
+        _require(self, "success_probability", 0 < self.success_probability < 1, "must be in (0, 1)")
+        _require(self, "max_iterations", self.max_iterations >= 1, "must be >= 1")
+        _require(self, "batch_size", self.batch_size >= 1, "must be >= 1")
+        _require(self, "refinements", self.refinements >= 0, "must be >= 0")
+        _require(self, "min_inliers", self.min_inliers >= 0, "must be >= 0")
+        _require(self, "irls_iterations", self.irls_iterations >= 1, "must be >= 1")
+        _require(self, "irls_tolerance", self.irls_tolerance >= 0, "must be >= 0")
+
+
+def _require(config: object, name: str, ok: bool, what: str) -> None:
+    """Raise a ValueError naming the config field when a check fails (NaN fails every check)."""
+    if not ok:
+        value = getattr(config, name)
+        raise ValueError(f"{type(config).__name__}.{name} {what}, got {value!r}")
 
 
 def align_preset(name: str = "paper") -> AlignConfig:

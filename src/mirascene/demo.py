@@ -96,7 +96,7 @@ def shared_up_trials(
     config: AlignConfig | None = None,
 ) -> list[TrialResult]:
     """Scenes of ``objects`` objects sharing one up direction: per-object RANSAC against the
-    joint shared-up solver (which starts from the same RANSAC fits)."""
+    joint shared-up solver (which starts from the same RANSAC fits; its time includes them)."""
     cfg = config or AlignConfig()
     out = []
     for k in range(trials):
@@ -128,7 +128,7 @@ def shared_up_trials(
             )
             out.append(
                 TrialResult(
-                    "joint shared-up",
+                    "joint shared-up (incl. RANSAC init)",
                     k,
                     pose_error(j.transform, c.pose, corners),
                     t_joint / objects,

@@ -154,8 +154,8 @@ def synthesize_correspondences(
         err = rng.standard_normal((n, 3)) * float(noise) * diagonal
     dst = clean + err
     outliers = rng.random(n) < outlier_ratio
-    centre, half = (lo + hi) / 2, (hi - lo)
-    dst[outliers] = centre + (rng.random((int(outliers.sum()), 3)) - 0.5) * 2 * half
+    centre, extent = (lo + hi) / 2, (hi - lo)
+    dst[outliers] = centre + (rng.random((int(outliers.sum()), 3)) - 0.5) * 2 * extent
     return SyntheticCorrespondences(src, dst, pose, outliers, boxes)
 
 
@@ -196,7 +196,7 @@ def synthesize_scene(
     from mirascene.geometry.camera import intrinsics_from_fov, project_points, unproject_depth
 
     k_mat = intrinsics_from_fov(np.deg2rad(fov_deg), size, size)
-    up = _tilt(rng, 15) @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # canonical Z -> +Y
+    up = _tilt(rng, 15) @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # canonical Z -> +Y
     grid = int(np.ceil(np.sqrt(objects)))
     far = 7.0
     depth = np.full((size, size), far)

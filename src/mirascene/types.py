@@ -22,7 +22,7 @@ FitStatus = Literal["ok", "insufficient", "degenerate"]
 inliers); ``degenerate`` (the points do not determine a rotation, e.g. all collinear)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Sim3:
     """A similarity transform ``p_cam = s R p_can + t`` (column vectors).
 
@@ -35,6 +35,18 @@ class Sim3:
     scale: float
     rotation: np.ndarray
     translation: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "scale", float(self.scale))
+        object.__setattr__(self, "rotation", np.asarray(self.rotation, dtype=np.float64))
+        object.__setattr__(self, "translation", np.asarray(self.translation, dtype=np.float64))
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"Sim3 scale must be a positive number, got {self.scale}")
+        if self.rotation.shape != (3, 3) or self.translation.shape != (3,):
+            raise ValueError(
+                f"Sim3 needs a (3, 3) rotation and a (3,) translation, got "
+                f"{self.rotation.shape} and {self.translation.shape}"
+            )
 
     @property
     def matrix(self) -> np.ndarray:
@@ -58,13 +70,24 @@ class Sim3:
         return Sim3(1.0, np.eye(3), np.zeros(3))
 
     @staticmethod
-    def from_matrix(matrix: np.ndarray) -> Sim3:
-        """Split a ``(4, 4)`` similarity matrix; the scale is ``det(sR)^(1/3)``."""
-        a = np.asarray(matrix, dtype=np.float64)[:3, :3]
+    def from_matrix(matrix: np.ndarray, atol: float = 1e-6) -> Sim3:
+        """Split a ``(4, 4)`` similarity matrix; the scale is ``det(sR)^(1/3)``.
+
+        Raises:
+            ValueError: when ``det <= 0`` or the upper block is not ``s R`` with ``R``
+                orthonormal to ``atol`` (a shear or anisotropic scale).
+        """
+        m = np.asarray(matrix, dtype=np.float64)
+        if m.shape != (4, 4) or not np.isfinite(m).all():
+            raise ValueError(f"expected a finite (4, 4) matrix, got shape {m.shape}")
+        a = m[:3, :3]
         s = float(np.cbrt(np.linalg.det(a)))
         if not s > 0:
             raise ValueError("matrix is not an orientation-preserving similarity (det <= 0)")
-        return Sim3(s, a / s, np.asarray(matrix, dtype=np.float64)[:3, 3].copy())
+        r = a / s
+        if np.abs(r @ r.T - np.eye(3)).max() > atol:
+            raise ValueError("matrix is not a similarity: its 3 x 3 block is not s R")
+        return Sim3(s, r, m[:3, 3].copy())
 
 
 @dataclass(frozen=True)
@@ -144,15 +167,16 @@ class SimilarityFit:
 class JointFit:
     """Result of the joint shared-up solver (:func:`mirascene.geometry.estimate_joint_similarity`).
 
-    Every object rotation has the form ``R_k = R_up @ Rz(theta_k)``: canonical +Z goes to the
-    common camera-space direction ``up`` and each object keeps its own angle about it.
+    Every jointly fitted rotation has the form ``R_k = R_up @ Rz(theta_k)``: canonical +Z goes to
+    the common camera-space direction ``up`` and each object keeps its own angle about it.
+    Objects whose independent fit failed are passed through unchanged.
     """
 
     fits: tuple[SimilarityFit, ...]
     up: np.ndarray
     """``(3,)`` unit vector, the shared up direction in the camera frame."""
     angles: np.ndarray
-    """``(K,)`` in-plane angles ``theta_k`` in radians."""
+    """``(K,)`` in-plane angles ``theta_k`` in radians; NaN for objects left out (failed fit)."""
     objective: float
     """Final value of the up-direction objective (sum of per-object normalised costs)."""
     status: FitStatus
@@ -173,6 +197,17 @@ class CropBox:
     resolution: int
     image_height: int
     image_width: int
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.x0) and np.isfinite(self.y0)):
+            raise ValueError(f"crop origin must be finite, got ({self.x0}, {self.y0})")
+        if not (np.isfinite(self.size) and self.size > 0):
+            raise ValueError(f"crop size must be a positive number, got {self.size}")
+        if self.resolution < 1 or self.image_height < 1 or self.image_width < 1:
+            raise ValueError(
+                f"crop resolution and image size must be >= 1, got {self.resolution}, "
+                f"{self.image_height} x {self.image_width}"
+            )
 
     @property
     def scale(self) -> float:

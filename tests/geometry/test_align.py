@@ -8,9 +8,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from mirascene.config import AlignConfig
+from mirascene.demo import box_corners
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import estimate_similarity, ransac_iterations, umeyama
-from mirascene.geometry.align import _score_coefficients, _score_features
+from mirascene.geometry.align import _count_inliers, _score_coefficients, _score_features
 from mirascene.geometry.transforms import random_rotation, rotation_angle
 from mirascene.synthetic import synthesize_correspondences
 from mirascene.types import Sim3
@@ -80,7 +81,7 @@ def test_paper_like_long_tailed_errors():
     ious = {m: [] for m in METHODS}
     for seed in range(8):
         case = synthesize_correspondences(np.random.default_rng(seed), 3000, 0.0, "paper")
-        corners = case.boxes.reshape(-1, 3)
+        corners = box_corners(case.boxes)
         for m in METHODS:
             fit = estimate_similarity(case.src, case.dst, m)
             assert fit.status == "ok"
@@ -160,6 +161,8 @@ def test_bad_arguments_raise_clear_errors():
         estimate_similarity(pts, pts, "lstsq")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="non-negative"):
         estimate_similarity(pts, pts, "umeyama", weights=-np.ones(10))
+    with pytest.raises(ValueError, match="sample_size"):
+        AlignConfig(sample_size=2)
 
 
 def test_weights_zero_drop_pairs():
@@ -181,3 +184,93 @@ def test_irls_downweights_outliers():
     err = lambda f: abs(f.scale / case.pose.scale - 1)
     assert irls.iterations > 1
     assert err(irls) < 0.5 * err(plain)
+
+
+def test_count_inliers_matches_a_direct_count():
+    rng = np.random.default_rng(6)
+    a, b = rng.standard_normal((500, 3)), rng.standard_normal((500, 3))
+    hyp = umeyama(a[rng.integers(0, 500, (150, 6))], b[rng.integers(0, 500, (150, 6))])
+    thr2 = np.float32(1.5)
+    direct = [
+        int(
+            np.sum(
+                np.sum((b - hyp.scale[k] * a @ hyp.rotation[k].T - hyp.translation[k]) ** 2, axis=1)
+                < thr2
+            )
+        )
+        for k in range(150)
+    ]
+    counts = _count_inliers(_score_coefficients(hyp), _score_features(a, b), thr2, chunk=64)
+    assert np.abs(counts - direct).max() <= 1  # float32 rounding at the threshold
+
+
+def test_threshold_is_alpha_times_the_camera_diagonal():
+    case = synthesize_correspondences(np.random.default_rng(12), 1000, 0.2, 0.01)
+    diag = np.linalg.norm(case.dst.max(0) - case.dst.min(0))
+    for method in METHODS:
+        fit = estimate_similarity(case.src, case.dst, method, config=AlignConfig(alpha=0.03))
+        assert fit.threshold == pytest.approx(0.03 * diag)
+        r = np.linalg.norm(case.dst - fit.transform.apply(case.src), axis=1)
+        np.testing.assert_array_equal(fit.inliers, r < fit.threshold)
+    assert estimate_similarity(case.src, case.dst, threshold=0.5).threshold == 0.5
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_fewer_inliers_than_n_min_is_insufficient(method):
+    rng = np.random.default_rng(13)
+    src = rng.standard_normal((8, 3))
+    fit = estimate_similarity(src, 2 * src + 1, method)
+    assert fit.status == "insufficient"  # exact, but 8 < n_min = 10
+    assert fit.scale == pytest.approx(2.0)
+    ok = estimate_similarity(src, 2 * src + 1, method, config=AlignConfig(min_inliers=8))
+    assert ok.status == "ok"
+
+
+def test_ransac_refits_use_the_weights():
+    case = synthesize_correspondences(np.random.default_rng(14), 2000, 0.0, 0.02)
+    w = np.random.default_rng(15).uniform(0.1, 1.0, 2000)
+    weighted = estimate_similarity(case.src, case.dst, weights=w)
+    plain = estimate_similarity(case.src, case.dst)
+    assert weighted.iterations == plain.iterations  # same hypotheses ...
+    assert not np.allclose(weighted.matrix, plain.matrix)  # ... different weighted refits
+    constant = estimate_similarity(case.src, case.dst, weights=np.full(2000, 3.0))
+    np.testing.assert_allclose(constant.matrix, plain.matrix, atol=1e-12)  # only ratios count
+
+
+def test_early_stop_follows_the_bound():
+    case = synthesize_correspondences(np.random.default_rng(16), 2000, 0.45, 0.0)
+    fit = estimate_similarity(case.src, case.dst)
+    w = 1 - case.outliers.mean()
+    bound = ransac_iterations(w, 6, 0.99)
+    assert AlignConfig().batch_size < bound < AlignConfig().max_iterations
+    assert fit.iterations == bound
+    assert 1 <= fit.refinements <= AlignConfig().refinements
+
+
+def test_subsampling_to_max_points():
+    case = synthesize_correspondences(np.random.default_rng(17), 12000, 0.3, 0.002)
+    fit = estimate_similarity(case.src, case.dst)
+    assert fit.status == "ok" and fit.inliers.shape == (12000,)
+    assert np.mean(fit.inliers[~case.outliers]) > 0.9  # inliers judged on all pairs
+    assert rotation_angle(fit.rotation, case.pose.rotation) < np.deg2rad(0.5)
+
+
+def test_extreme_scales_are_handled():
+    rng = np.random.default_rng(18)
+    src = rng.uniform(-0.5, 0.5, (200, 3))
+    r = random_rotation(rng)
+    for scale in (1e-150, 1e120):
+        dst = scale * src @ r.T
+        for method in METHODS:
+            fit = estimate_similarity(src, dst, method)
+            assert fit.status == "ok", (scale, method)
+            assert fit.scale == pytest.approx(scale, rel=1e-8)
+
+
+def test_non_finite_weights_raise():
+    pts = np.random.default_rng(19).standard_normal((20, 3))
+    for bad in (np.full(20, np.nan), np.full(20, -np.inf)):
+        with pytest.raises(ValueError, match="finite"):
+            estimate_similarity(pts, pts, weights=bad)
+    with pytest.raises(ValueError, match="threshold"):
+        estimate_similarity(pts, pts, threshold=np.ones(3))

@@ -68,11 +68,24 @@ def test_horn_matches_umeyama(seed, m):
     dst[8:12] = src[8:12] * [1.0, 1.0, -1.0]  # mirror images
     fast, ref = horn_similarity(src, dst), umeyama(src, dst, rank_tol=1e-4)
     ok = ~ref.degenerate & ~fast.degenerate
-    assert ok.mean() > 0.9
+    sv = np.linalg.svd(
+        np.swapaxes(dst - dst.mean(1, keepdims=True), 1, 2) @ (src - src.mean(1, keepdims=True)),
+        compute_uv=False,
+    )
+    well_posed = sv[:, 1] > 1e-2 * sv[:, 0]
+    np.testing.assert_array_equal(fast.degenerate[well_posed], ref.degenerate[well_posed])
+    assert ok[well_posed].all()
     np.testing.assert_allclose(fast.rotation[ok], ref.rotation[ok], atol=1e-8)
     np.testing.assert_allclose(fast.scale[ok], ref.scale[ok], rtol=1e-8)
     np.testing.assert_allclose(fast.translation[ok], ref.translation[ok], atol=1e-8)
     np.testing.assert_allclose(np.linalg.det(fast.rotation), 1.0, atol=1e-12)
+
+
+def test_horn_is_precise_far_from_the_origin():
+    rng = np.random.default_rng(1)
+    src = 1e4 + 1e-3 * rng.standard_normal((16, 6, 3))
+    dst = 2.0 * src @ random_rotation(rng).T + 5.0
+    np.testing.assert_allclose(horn_similarity(src, dst).scale, 2.0, rtol=1e-6)
 
 
 def test_horn_flags_collinear_and_coincident_sets():

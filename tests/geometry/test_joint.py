@@ -41,11 +41,15 @@ def test_exact_scene_is_recovered_with_the_true_up():
         assert fit.scale == pytest.approx(c.pose.scale, rel=1e-8)
 
 
-def test_all_objects_share_the_up_direction():
-    _, cases = scene(2, 5, 300, 0.3, "paper")
-    joint = estimate_joint_similarity([c.src for c in cases], [c.dst for c in cases])
-    for fit in joint.fits:
-        np.testing.assert_allclose(fit.rotation @ EZ, joint.up, atol=1e-10)
+def test_noisy_scene_recovers_the_true_up():
+    errs = []
+    for seed in range(4):
+        up, cases = scene(20 + seed, 5, 300, 0.3, "paper")
+        joint = estimate_joint_similarity([c.src for c in cases], [c.dst for c in cases])
+        errs.append(np.degrees(np.arccos(np.clip(joint.up @ up, -1, 1))))
+        for fit in joint.fits:  # every output rotation follows the estimated up
+            np.testing.assert_allclose(fit.rotation @ EZ, joint.up, atol=1e-10)
+    assert np.mean(errs) < 1.0
 
 
 def test_joint_beats_per_object_fits_when_noisy():
@@ -74,6 +78,21 @@ def test_failed_object_passes_through():
     assert none.status == "insufficient"
 
 
-def test_mismatched_lists_raise():
+def test_failed_object_has_no_angle():
+    _, cases = scene(5, 2, 300, 0.0, 0.001)
+    joint = estimate_joint_similarity(
+        [cases[0].src, np.zeros((3, 3))], [cases[0].dst, np.zeros((3, 3))]
+    )
+    assert np.isfinite(joint.angles[0]) and np.isnan(joint.angles[1])
+
+
+def test_bad_arguments_raise():
+    pts = np.zeros((10, 3))
     with pytest.raises(ValueError, match="sources"):
-        estimate_joint_similarity([np.zeros((10, 3))], [])
+        estimate_joint_similarity([pts], [])
+    with pytest.raises(ValueError, match="initial"):
+        estimate_joint_similarity([pts, pts], [pts, pts], initial=[])
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        estimate_joint_similarity([pts], [np.zeros((9, 3))])
+    with pytest.raises(ValueError, match="rounds"):
+        estimate_joint_similarity([pts], [pts], rounds=0)

@@ -21,7 +21,9 @@ hypotheses themselves come from the batched closed form of
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -89,41 +91,80 @@ def estimate_similarity(
         raise ValueError(f"src and dst must have the same shape, got {src.shape} and {dst.shape}")
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    w = _as_weights(weights, len(src))
     usable = finite_rows(src) & finite_rows(dst)
-    w = None
-    if weights is not None:
-        w = np.asarray(weights, dtype=np.float64).reshape(-1)
-        if w.shape != (len(src),):
-            raise ValueError(f"weights must have shape ({len(src)},), got {w.shape}")
-        if np.any(w[np.isfinite(w)] < 0):
-            raise ValueError("weights must be non-negative")
-        usable &= np.isfinite(w) & (w > 0)
-    n_usable = int(usable.sum())
-    minimum = cfg.sample_size if method == "ransac" else 3
+    if w is not None:
+        usable &= w > 0
+    if threshold is not None:
+        threshold = _as_threshold(threshold)
+
+    def fail(status: FitStatus, delta: float = 0.0) -> SimilarityFit:
+        return summarize_fit(Sim3.identity(), src, dst, usable, delta, 0, 0, status, method)
+
+    if int(usable.sum()) < (cfg.sample_size if method == "ransac" else 3):
+        return fail("insufficient")
     s_u, d_u = src[usable], dst[usable]
     w_u = None if w is None else w[usable]
-    if threshold is not None and not (np.isfinite(threshold) and threshold > 0):
-        raise ValueError(f"threshold must be a positive number, got {threshold}")
-    if n_usable < minimum:
-        return summarize_fit(Sim3.identity(), src, dst, usable, 0.0, 0, 0, "insufficient", method)
-    delta = float(threshold) if threshold is not None else adaptive_threshold(d_u, cfg.alpha)
-    full = umeyama(s_u, d_u, w_u)
-    if bool(full.degenerate) or delta <= 0:
-        return summarize_fit(Sim3.identity(), src, dst, usable, delta, 0, 0, "degenerate", method)
+    delta = threshold if threshold is not None else adaptive_threshold(d_u, cfg.alpha)
+    # Every solver works in a normalised frame (centred, unit RMS): well scaled from 1e-150 to
+    # 1e150, and float32 scoring in RANSAC keeps ample precision.
+    frame = _Frame.of(s_u, d_u)
+    if frame is None or not delta > 0:
+        return fail("degenerate", delta)
+    a, b, delta_n = frame.forward(s_u, d_u, delta)
+    full = umeyama(a, b, w_u)
+    if bool(full.degenerate):
+        return fail("degenerate", delta)
+    iters = refinements = 0
     if method == "umeyama":
-        return summarize_fit(_sim3(full), src, dst, usable, delta, 0, 0, "ok", method)
-    if method == "irls":
-        transform, iters = _irls(s_u, d_u, w_u, _sim3(full), delta, cfg)
-        refinements = 0
+        fit_n = _sim3(full)
+    elif method == "irls":
+        fit_n, iters = _irls(a, b, w_u, _sim3(full), delta_n, cfg)
     else:
         rng = np.random.default_rng(cfg.seed if seed is None else seed)
-        transform, iters, refinements = _ransac(s_u, d_u, delta, cfg, rng)
+        fit_n, iters, refinements = _ransac(a, b, w_u, delta_n, cfg, rng, _sim3(full))
+    transform = frame.back(fit_n)
     fit = summarize_fit(transform, src, dst, usable, delta, iters, refinements, "ok", method)
     if int(fit.inliers.sum()) < cfg.min_inliers:
-        return summarize_fit(
-            transform, src, dst, usable, delta, iters, refinements, "insufficient", method
-        )
+        return dataclasses.replace(fit, status="insufficient")
     return fit
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """Centring and isotropic scaling of both point sets: ``a = (src - mu_s) / sc_s``,
+    ``b = (dst - mu_d) / sc_d``; a fit ``b = s' R a + t'`` maps back to
+    ``s = s' sc_d / sc_s``, ``t = sc_d t' + mu_d - s R mu_s``."""
+
+    mu_s: np.ndarray
+    mu_d: np.ndarray
+    sc_s: float
+    sc_d: float
+
+    @staticmethod
+    def of(src: np.ndarray, dst: np.ndarray) -> _Frame | None:
+        """The frame of two point sets, or None when either is a single point."""
+        mu_s, mu_d = column_mean(src), column_mean(dst)
+        sc_s, sc_d = _rms_radius(src - mu_s), _rms_radius(dst - mu_d)
+        if not (sc_s > 0 and sc_d > 0 and np.isfinite(sc_s * sc_d)):
+            return None
+        return _Frame(mu_s, mu_d, sc_s, sc_d)
+
+    def forward(self, src, dst, delta: float) -> tuple[np.ndarray, np.ndarray, float]:
+        return (src - self.mu_s) / self.sc_s, (dst - self.mu_d) / self.sc_d, delta / self.sc_d
+
+    def back(self, t: Sim3) -> Sim3:
+        s = t.scale * self.sc_d / self.sc_s
+        return Sim3(
+            s, t.rotation, self.sc_d * t.translation + self.mu_d - s * t.rotation @ self.mu_s
+        )
+
+
+def _rms_radius(centred: np.ndarray) -> float:
+    """``sqrt(mean |x|^2)`` without overflow or underflow (scaled by the largest coordinate)."""
+    lo, hi = column_extent(centred)
+    m = float(max(np.abs(lo).max(), np.abs(hi).max()))
+    return m * math.sqrt(float(row_sqnorms(centred / m).mean())) if m > 0 else 0.0
 
 
 def adaptive_threshold(dst: np.ndarray, alpha: float) -> float:
@@ -139,27 +180,28 @@ def residuals(transform: Sim3, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 
 
 def _ransac(
-    src: np.ndarray, dst: np.ndarray, delta: float, cfg: AlignConfig, rng: np.random.Generator
+    a: np.ndarray,
+    b: np.ndarray,
+    w: np.ndarray | None,
+    delta: float,
+    cfg: AlignConfig,
+    rng: np.random.Generator,
+    fallback: Sim3,
 ) -> tuple[Sim3, int, int]:
-    """RANSAC on finite pairs; returns the refined transform, hypotheses scored, refit rounds."""
-    n_all = len(src)
-    if n_all > cfg.max_points:
-        keep = np.sort(rng.choice(n_all, cfg.max_points, replace=False))
-        src, dst = src[keep], dst[keep]
-    n = len(src)
-    # Score in a normalised frame (centred, unit RMS) so float32 keeps ample precision.
-    mu_s, mu_d = column_mean(src), column_mean(dst)
-    sc_s = math.sqrt(max(float(row_sqnorms(src - mu_s).mean()), 1e-300))
-    sc_d = math.sqrt(max(float(row_sqnorms(dst - mu_d).mean()), 1e-300))
-    a, b = (src - mu_s) / sc_s, (dst - mu_d) / sc_d
+    """RANSAC on normalised finite pairs ``b ~ s R a + t``; returns the refined transform,
+    the hypotheses scored and the refit rounds run. ``w`` weighs the refits only."""
+    if len(a) > cfg.max_points:
+        keep = np.sort(rng.choice(len(a), cfg.max_points, replace=False))
+        a, b, w = a[keep], b[keep], None if w is None else w[keep]
+    n = len(a)
     feats = _score_features(a, b)
-    thr2 = np.float32((delta / sc_d) ** 2)
+    thr2 = np.float32(delta**2)
     best_count, best = -1, None
     scored, needed = 0, float(cfg.max_iterations)
     while scored < needed:
         # A first small batch, then all the early stop still asks for in one vectorised step.
-        k = int(min(cfg.batch_size if scored == 0 else needed - scored, needed - scored))
-        picks = rng.integers(0, n, size=(k, cfg.sample_size))
+        k = int(min(cfg.batch_size, needed) if scored == 0 else needed - scored)
+        picks = _draw_samples(rng, n, k, cfg.sample_size)
         hyp = horn_similarity(a[picks], b[picks])
         counts = _count_inliers(_score_coefficients(hyp), feats, thr2)
         counts[hyp.degenerate] = -1
@@ -173,23 +215,34 @@ def _ransac(
                 ransac_iterations(best_count / n, cfg.sample_size, cfg.success_probability),
             )
     if best is None or best_count <= 0:
-        # No sample gave a usable hypothesis: fall back to the least-squares fit of all pairs.
-        return _sim3(umeyama(src, dst)), scored, 0
-    # Back from the normalised frame: dst = sc_d (s' R (src - mu_s) / sc_s + t') + mu_d.
-    s = best.scale * sc_d / sc_s
-    transform = Sim3(s, best.rotation, sc_d * best.translation + mu_d - s * best.rotation @ mu_s)
-    inl = residuals(transform, src, dst) < delta
+        return fallback, scored, 0  # no sample gave a usable hypothesis: least squares on all
+    transform = best
+    inl = residuals(transform, a, b) < delta
     rounds = 0
     while rounds < cfg.refinements and inl.sum() >= 3:
-        refit = umeyama(src[inl], dst[inl])
+        refit = umeyama(a[inl], b[inl], None if w is None else w[inl])
         if bool(refit.degenerate):
             break
         transform, rounds = _sim3(refit), rounds + 1
-        grown = residuals(transform, src, dst) < delta
+        grown = residuals(transform, a, b) < delta
         if grown.sum() <= inl.sum():
             break
         inl = grown
     return transform, scored, rounds
+
+
+def _draw_samples(rng: np.random.Generator, n: int, k: int, m: int) -> np.ndarray:
+    """``(k, m)`` indices into ``n`` pairs, distinct within each row (sampling without
+    replacement, as the early-stop bound assumes)."""
+    if n <= 8 * m:  # few pairs: a random partial permutation per row
+        return np.argpartition(rng.random((k, n)), m - 1, axis=1)[:, :m]
+    picks = rng.integers(0, n, size=(k, m))
+    while True:
+        srt = np.sort(picks, axis=1)
+        bad = np.flatnonzero((srt[:, 1:] == srt[:, :-1]).any(1))
+        if bad.size == 0:
+            return picks
+        picks[bad] = rng.integers(0, n, size=(bad.size, m))
 
 
 def _count_inliers(
@@ -259,6 +312,27 @@ def _irls(src, dst, w, init: Sim3, delta: float, cfg: AlignConfig) -> tuple[Sim3
 
 def _sim3(batch: SimilarityBatch) -> Sim3:
     return Sim3(float(batch.scale), np.asarray(batch.rotation), np.asarray(batch.translation))
+
+
+def _as_weights(weights, n: int) -> np.ndarray | None:
+    if weights is None:
+        return None
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
+    if w.shape != (n,):
+        raise ValueError(f"weights must have shape ({n},), got {w.shape}")
+    if not np.all(np.isfinite(w) & (w >= 0)):
+        raise ValueError("weights must be finite and non-negative")
+    return w
+
+
+def _as_threshold(threshold) -> float:
+    try:
+        value = float(threshold)
+    except (TypeError, ValueError):
+        raise ValueError(f"threshold must be a positive number, got {threshold!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"threshold must be a positive number, got {threshold!r}")
+    return value
 
 
 def _as_points(x: np.ndarray, name: str) -> np.ndarray:

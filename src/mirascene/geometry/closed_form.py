@@ -64,13 +64,15 @@ def umeyama(
     xd = dst - mu_d[..., None, :]
     var_s = (wn @ (xs * xs))[..., 0, :].sum(-1)
     cov = np.swapaxes(xd * wn[..., 0, :, None], -1, -2) @ xs  # sum_i w_i y_i x_i^T / W
+    finite = np.isfinite(cov).all((-1, -2)) & np.isfinite(var_s)
+    cov = np.where(finite[..., None, None], cov, 0.0)  # NaN / inf input: degenerate, no LinAlgError
     u, d, vt = np.linalg.svd(cov)
     sign = np.sign(np.linalg.det(u) * np.linalg.det(vt))
     sign = np.where(sign == 0, 1.0, sign)
     u = u * np.stack([np.ones_like(sign), np.ones_like(sign), sign], axis=-1)[..., None, :]
     rot = u @ vt
     trace = d[..., 0] + d[..., 1] + sign * d[..., 2]
-    degenerate = (total <= 0) | (var_s <= 0) | ~(d[..., 1] > rank_tol * d[..., 0])
+    degenerate = ~finite | (total <= 0) | ~(var_s > 0) | ~(d[..., 1] > rank_tol * d[..., 0])
     degenerate |= ~np.isfinite(trace) | ~(trace > 0)
     scale = np.where(degenerate, 1.0, trace / np.where(var_s > 0, var_s, 1.0))
     rot = np.where(degenerate[..., None, None], np.eye(3), rot)
@@ -97,8 +99,9 @@ def horn_similarity(
     k, m = src.shape[0], src.shape[1]
     mu_s = np.einsum("kni->ki", src) / m
     mu_d = np.einsum("kni->ki", dst) / m
-    var_s = np.einsum("kni,kni->k", src, src) / m - np.einsum("ki,ki->k", mu_s, mu_s)
-    cov = np.swapaxes(src, 1, 2) @ dst / m - mu_s[:, :, None] * mu_d[:, None, :]
+    xs, xd = src - mu_s[:, None, :], dst - mu_d[:, None, :]
+    var_s = np.einsum("kni,kni->k", xs, xs) / m
+    cov = np.swapaxes(xs, 1, 2) @ xd / m
     s = np.moveaxis(cov, 0, -1)  # s[a, b] = sum x_a y_b / m, components as (K,) arrays
     (sxx, sxy, sxz), (syx, syy, syz), (szx, szy, szz) = s
     n = np.empty((4, 4, k))

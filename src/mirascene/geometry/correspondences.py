@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from mirascene.config import CorrespondenceConfig
+from mirascene.geometry.points import finite_rows
 from mirascene.types import Correspondences
 
 __all__ = [
@@ -300,7 +301,7 @@ def _extract_one(
         return _empty(ccm, pcm, config.tau_edge)
     win = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
     c, p = ccm[win], pcm[win]
-    omega = mask[win] & pcm_ok[win] & _finite3(c)
+    omega = mask[win] & pcm_ok[win] & finite_rows(c)
     if ccm_valid is not None:
         omega &= ccm_valid[win]
     with np.errstate(invalid="ignore", over="ignore"):
@@ -327,14 +328,9 @@ def _extract_one(
     )
 
 
-def _finite3(x: np.ndarray) -> np.ndarray:
-    """``isfinite(x).all(-1)`` for ``(..., 3)``, without the slow reduction over a short axis."""
-    return np.isfinite(x[..., 0]) & np.isfinite(x[..., 1]) & np.isfinite(x[..., 2])
-
-
 def _pcm_ok(pcm: np.ndarray, pcm_valid: np.ndarray | None, hw: tuple, ref: tuple) -> np.ndarray:
     """``pcm_valid`` (default: depth ``-Z > 0``) and'ed with finiteness of all three channels."""
-    finite = _finite3(pcm)
+    finite = finite_rows(pcm)
     if pcm_valid is None:
         with np.errstate(invalid="ignore"):
             return finite & (pcm[..., 2] < 0)

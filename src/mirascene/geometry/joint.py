@@ -16,6 +16,7 @@ each object's adaptive threshold, starting from the per-object RANSAC fits.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -78,16 +79,31 @@ def estimate_joint_similarity(
         sources, targets: per object ``(N_k, 3)`` canonical and camera points.
         initial: per-object fits to start from; default: RANSAC on each object.
         config: alignment settings (threshold ``alpha``, ``n_min``, RANSAC).
-        rounds: alternations of up-direction search and inlier re-selection.
+        rounds: alternations of up-direction search and inlier re-selection (>= 1).
 
     Returns:
         A :class:`~mirascene.types.JointFit`. Objects whose independent fit failed keep it
-        unchanged (their status says so); with fewer than one good object the result is
-        ``insufficient`` and carries the independent fits.
+        unchanged (their status says so, their angle is NaN and their rotation does not follow
+        ``up``); with no good object the result is ``insufficient`` and carries the
+        independent fits.
+
+    Raises:
+        ValueError: lists of different lengths, point arrays that are not ``(N, 3)`` alike, or
+            ``rounds < 1``.
     """
     cfg = config or AlignConfig()
     if len(sources) != len(targets):
         raise ValueError(f"got {len(sources)} sources and {len(targets)} targets")
+    if initial is not None and len(initial) != len(sources):
+        raise ValueError(f"got {len(initial)} initial fits for {len(sources)} objects")
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
+    for k, (s, t) in enumerate(zip(sources, targets)):
+        if np.shape(s) != np.shape(t) or np.ndim(s) != 2 or np.shape(s)[1] != 3:
+            raise ValueError(
+                f"object {k}: sources and targets must be (N, 3) alike, "
+                f"got {np.shape(s)} and {np.shape(t)}"
+            )
     if initial is None:
         initial = [
             estimate_similarity(s, t, "ransac", config=cfg, seed=seed)
@@ -96,7 +112,8 @@ def estimate_joint_similarity(
     fits = list(initial)
     good = [k for k, f in enumerate(fits) if f.ok]
     if not good:
-        return JointFit(tuple(fits), _EZ.copy(), np.zeros(len(fits)), float("inf"), "insufficient")
+        angles = np.full(len(fits), np.nan)
+        return JointFit(tuple(fits), _EZ.copy(), angles, float("inf"), "insufficient")
     pts = [(np.asarray(sources[k], float), np.asarray(targets[k], float)) for k in good]
     usable = [finite_rows(s) & finite_rows(t) for s, t in pts]
     pts = [(s[u], t[u]) for (s, t), u in zip(pts, usable)]
@@ -117,7 +134,7 @@ def estimate_joint_similarity(
         inliers = new
 
     r_up = rotation_between(_EZ, up)
-    angles = np.zeros(len(fits))
+    angles = np.full(len(fits), np.nan)
     out = list(fits)
     for j, k in enumerate(good):
         s_all, t_all = np.asarray(sources[k], float), np.asarray(targets[k], float)
@@ -139,17 +156,7 @@ def estimate_joint_similarity(
             "joint",
         )
         if int(res.inliers.sum()) < cfg.min_inliers:
-            res = summarize_fit(
-                res.transform,
-                s_all,
-                t_all,
-                ok,
-                deltas[j],
-                res.iterations,
-                res.refinements,
-                "insufficient",
-                "joint",
-            )
+            res = dataclasses.replace(res, status="insufficient")
         out[k] = res
     return JointFit(tuple(out), up, angles, float(objective), "ok")
 

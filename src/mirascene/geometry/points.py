@@ -12,9 +12,9 @@ import numpy as np
 
 
 def finite_rows(x: np.ndarray) -> np.ndarray:
-    """``(N,)`` bool, ``np.isfinite(x).all(1)`` for ``x (N, 3)``."""
+    """``(...)`` bool, ``np.isfinite(x).all(-1)`` for ``x (..., 3)``."""
     f = np.isfinite(x)
-    return f[:, 0] & f[:, 1] & f[:, 2]
+    return f[..., 0] & f[..., 1] & f[..., 2]
 
 
 def row_sqnorms(x: np.ndarray) -> np.ndarray:
