@@ -19,29 +19,22 @@ Writes ``benchmarks/results/align.json`` and prints Markdown tables. Threads are
 from __future__ import annotations
 
 import argparse
-import os
 import sys
+
+import common
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = common.parser(__doc__, "align")
     p.add_argument("--trials", type=int, default=100, help="objects per condition")
     p.add_argument("--points", type=int, default=3000, help="correspondences per object")
     p.add_argument("--outliers", type=float, default=0.3, help="fraction of gross outliers")
-    p.add_argument("--threads", type=int, default=1, help="BLAS / OpenMP threads (both sides)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--out", default=os.path.join(os.path.dirname(__file__), "results", "align.json")
-    )
     return p.parse_args(argv)
 
 
 ARGS = parse_args()
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = str(ARGS.threads)
+common.pin_threads(ARGS.threads)
 
-import json
-import platform
 
 import numpy as np
 
@@ -55,7 +48,6 @@ from mirascene.demo import (
     summarize,
 )
 from mirascene.geometry import adaptive_threshold, residuals
-from mirascene.io import write_text_atomic
 from mirascene.types import Sim3
 
 
@@ -139,13 +131,7 @@ def main() -> int:
 
     result = {
         "benchmark": "align",
-        "machine": {
-            "python": platform.python_version(),
-            "cpu": platform.processor(),
-            "threads": ARGS.threads,
-            "numpy": np.__version__,
-            "open3d": __import__("open3d").__version__,
-        },
+        "machine": common.machine(ARGS.threads, open3d=__import__("open3d").__version__),
         "settings": {
             "trials": ARGS.trials,
             "points": ARGS.points,
@@ -159,7 +145,7 @@ def main() -> int:
         "ablation": ablation,
         "paper_ablation": {"ransac_vs_umeyama": 0.134, "irls_vs_ransac": 0.010},
     }
-    write_text_atomic(ARGS.out, json.dumps(result, indent=2, default=float))
+    common.write_json(ARGS.out, result)
 
     print(
         f"## RANSAC vs Open3D ({ARGS.trials} objects x {ARGS.points} pairs, paper-like noise, "

@@ -15,29 +15,22 @@ Writes ``benchmarks/results/scene.json`` and prints a Markdown table.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
+
+import common
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = common.parser(__doc__, "scene")
     p.add_argument("--objects", type=int, default=10)
     p.add_argument("--size", type=int, default=518)
     p.add_argument("--repeats", type=int, default=7)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--out", default=os.path.join(os.path.dirname(__file__), "results", "scene.json")
-    )
     return p.parse_args(argv)
 
 
 ARGS = parse_args()
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = str(ARGS.threads)
+common.pin_threads(ARGS.threads)
 
-import json
-import platform
 import time
 
 import numpy as np
@@ -45,7 +38,6 @@ import numpy as np
 from mirascene.demo import box_corners
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import estimate_similarity, extract_scene_correspondences
-from mirascene.io import write_text_atomic
 from mirascene.synthetic import synthesize_scene
 
 
@@ -99,17 +91,12 @@ def main() -> int:
         r["time_ratio_vs_umeyama"] = r["total_ms"] / peer["total_ms"]
     result = {
         "benchmark": "scene",
-        "machine": {
-            "python": platform.python_version(),
-            "cpu": platform.processor(),
-            "threads": ARGS.threads,
-            "numpy": np.__version__,
-        },
+        "machine": common.machine(ARGS.threads),
         "settings": vars(ARGS),
         "rows": rows,
         "bar": {"total_ms_max": 100.0, "passed": all(r["total_ms"] < 100.0 for r in rows)},
     }
-    write_text_atomic(ARGS.out, json.dumps(result, indent=2))
+    common.write_json(ARGS.out, result)
     print(
         f"## One {ARGS.size} x {ARGS.size} scene, {ARGS.objects} objects, "
         f"{ARGS.threads} thread, median of {ARGS.repeats}\n"
