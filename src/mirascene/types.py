@@ -11,11 +11,14 @@ import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from mirascene.io import write_text_atomic
+
+if TYPE_CHECKING:  # trimesh is imported lazily by the stages that need meshes
+    import trimesh
 
 FitStatus = Literal["ok", "insufficient", "degenerate"]
 """Outcome of a similarity fit: ``ok``; ``insufficient`` (too few finite correspondences or
@@ -270,12 +273,76 @@ class Correspondences:
         return int(self.pixels.shape[0])
 
 
+@dataclass(frozen=True, eq=False)
+class PinholeCamera:
+    """A pinhole camera in the OpenGL convention of DESIGN.md (pixel centres at +0.5)."""
+
+    intrinsics: np.ndarray
+    """``(3, 3)`` ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` in pixels."""
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        k = np.asarray(self.intrinsics, dtype=np.float64)
+        object.__setattr__(self, "intrinsics", k)
+        if k.shape != (3, 3) or not (k[0, 0] > 0 and k[1, 1] > 0):
+            raise ValueError(f"intrinsics must be (3, 3) with fx, fy > 0, got {k.tolist()}")
+        if self.width < 1 or self.height < 1:
+            raise ValueError(f"image size must be >= 1, got {self.width} x {self.height}")
+
+    @staticmethod
+    def from_fov(fov_x: float, width: int, height: int) -> PinholeCamera:
+        """``fx = fy = (W / 2) / tan(fov_x / 2)``, ``c = (W / 2, H / 2)``; ``fov_x`` in radians."""
+        f = (width / 2) / np.tan(fov_x / 2)
+        k = np.array([[f, 0.0, width / 2], [0.0, f, height / 2], [0.0, 0.0, 1.0]])
+        return PinholeCamera(k, int(width), int(height))
+
+    @property
+    def fov_x(self) -> float:
+        """Horizontal field of view in radians."""
+        return float(2 * np.arctan(self.width / (2 * self.intrinsics[0, 0])))
+
+    def to_dict(self) -> dict:
+        return {"intrinsics": self.intrinsics.tolist(), "width": self.width, "height": self.height}
+
+
+@dataclass(frozen=True, eq=False)
+class Asset:
+    """One object asset, normalised to the canonical frame (Z-up, bounding box centred, longest
+    side spanning ``1 - 2 margin`` inside ``[-0.5, 0.5]^3``)."""
+
+    name: str
+    """Unique and stable, e.g. ``procedural/table/000042``, ``pybullet/duck``, ``file/chair``."""
+    family: str
+    """Category used for held-out splits, e.g. ``table``, ``duck``, ``random_urdf``."""
+    source: str
+    """``procedural``, ``pybullet`` or ``file``."""
+    licence: str
+    """Licence of the geometry (and texture) as distributed."""
+    mesh: trimesh.Trimesh
+    """The canonical mesh; may carry vertex colours or a texture (``mesh.visual``)."""
+
+
+@dataclass(frozen=True, eq=False)
+class PosedObject:
+    """A canonical mesh placed in the camera frame, as the renderer takes it."""
+
+    mesh: trimesh.Trimesh
+    pose: Sim3
+    """Canonical-to-camera transform."""
+    color: np.ndarray | None = None
+    """``(3,)`` albedo in [0, 1]; None keeps the mesh's own colours or texture (grey if none)."""
+
+
 __all__ = [
+    "Asset",
     "Correspondences",
     "CropBox",
     "FitStatus",
     "JointFit",
     "ObjectCrop",
+    "PinholeCamera",
+    "PosedObject",
     "ResidualStats",
     "Sim3",
     "SimilarityFit",
