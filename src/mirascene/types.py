@@ -293,9 +293,9 @@ class PinholeCamera:
     @staticmethod
     def from_fov(fov_x: float, width: int, height: int) -> PinholeCamera:
         """``fx = fy = (W / 2) / tan(fov_x / 2)``, ``c = (W / 2, H / 2)``; ``fov_x`` in radians."""
-        f = (width / 2) / np.tan(fov_x / 2)
-        k = np.array([[f, 0.0, width / 2], [0.0, f, height / 2], [0.0, 0.0, 1.0]])
-        return PinholeCamera(k, int(width), int(height))
+        from mirascene.geometry.camera import intrinsics_from_fov
+
+        return PinholeCamera(intrinsics_from_fov(fov_x, width, height), int(width), int(height))
 
     @property
     def fov_x(self) -> float:
