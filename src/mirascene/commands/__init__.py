@@ -1,0 +1,1 @@
+"""The subcommands of ``mira-scene``, one module each (``register`` and ``run``)."""
