@@ -377,12 +377,12 @@ class ObjectSample:
 
 __all__ = [
     "Asset",
-    "ObjectSample",
     "Correspondences",
     "CropBox",
     "FitStatus",
     "JointFit",
     "ObjectCrop",
+    "ObjectSample",
     "PinholeCamera",
     "PosedObject",
     "ResidualStats",

@@ -58,7 +58,9 @@ def test_placements_never_overlap_and_rest_on_the_ground(seed, n):
         size = p.scale * (bounds[i][1] - bounds[i][0]).max()
         assert 0.5 - 1e-9 <= size <= 2.0 + 1e-9
         for q in placed[:i]:
-            assert np.linalg.norm(p.translation[:2] - q.translation[:2]) >= p.footprint + q.footprint
+            assert (
+                np.linalg.norm(p.translation[:2] - q.translation[:2]) >= p.footprint + q.footprint
+            )
 
 
 def test_group_sphere_holds_every_object():

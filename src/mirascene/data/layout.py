@@ -39,9 +39,7 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = WORLD_UP) -> S
     return Sim3(1.0, rot, -rot @ eye)
 
 
-def orbit_eye(
-    target: np.ndarray, azimuth: float, elevation: float, distance: float
-) -> np.ndarray:
+def orbit_eye(target: np.ndarray, azimuth: float, elevation: float, distance: float) -> np.ndarray:
     """``target + distance (cos e cos a, cos e sin a, sin e)`` (radians, Z-up)."""
     ce = np.cos(elevation)
     offset = np.array([ce * np.cos(azimuth), ce * np.sin(azimuth), np.sin(elevation)])

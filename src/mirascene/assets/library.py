@@ -1,0 +1,167 @@
+"""One interface over the asset sources, with family filters for held-out splits.
+
+A library groups assets by family across sources: the procedural families
+(:data:`mirascene.assets.procedural.FAMILIES`, an unbounded supply per family, one asset per seed)
+and the pybullet meshes (:func:`mirascene.assets.pybullet.pybullet_assets`). Families with the
+same name in both sources (``table``, ``shelf``, ``mug``) are one family, so a held-out category
+is held out everywhere::
+
+    train = AssetLibrary(exclude_families=("chair", "duck"))
+    val = AssetLibrary(families=("chair", "duck"))
+
+Sampling is hierarchical: a family uniformly, then a source among those that have the family,
+then an asset of that source uniformly (a procedural asset with a fresh seed drawn from the
+generator).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Iterable
+
+import numpy as np
+
+from mirascene.assets import files, procedural, pybullet
+from mirascene.assets.pybullet import AssetRef, load_asset, pybullet_assets
+from mirascene.types import Asset
+
+SOURCES: tuple[str, ...] = ("procedural", "pybullet")
+"""Sources a library can draw from."""
+
+LICENCES: dict[str, str] = {
+    "procedural": procedural.LICENCE,
+    "pybullet": pybullet.LICENCE,
+    "file": files.FILE_LICENCE,
+}
+"""Source -> licence text of the assets it yields."""
+
+PROCEDURAL_SEEDS = 1_000_000
+"""Procedural seeds drawn by :meth:`AssetLibrary.sample` lie in ``[0, PROCEDURAL_SEEDS)``."""
+
+
+def known_families() -> frozenset[str]:
+    """Every family any source can provide (whether or not pybullet_data is installed)."""
+    named = {family for _, family, _ in pybullet.NAMED_OBJECTS}
+    return frozenset(procedural.FAMILIES) | named | {pybullet.RANDOM_FAMILY}
+
+
+class AssetLibrary:
+    """Assets of the chosen sources and families, sampled reproducibly.
+
+    Args:
+        sources: any of :data:`SOURCES`.
+        families: keep only these families (None keeps all).
+        exclude_families: drop these families (applied after ``families``).
+        seed: seeds the generator :meth:`sample` uses when none is passed.
+        margin: canonical normalisation margin of every asset.
+        cache_size: loaded pybullet meshes kept in an LRU cache.
+        pybullet_dir: a ``pybullet_data`` directory; None finds the installed one.
+
+    Raises:
+        ValueError: for an unknown source or family name (a typo in a held-out list would
+            otherwise leak the family), or when no family is left.
+    """
+
+    def __init__(
+        self,
+        sources: Iterable[str] = SOURCES,
+        families: Iterable[str] | None = None,
+        exclude_families: Iterable[str] = (),
+        seed: int = 0,
+        margin: float = 0.02,
+        cache_size: int = 256,
+        pybullet_dir: str | os.PathLike | None = None,
+    ) -> None:
+        self.sources = tuple(sources)
+        unknown = sorted(set(self.sources) - set(SOURCES))
+        if unknown:
+            raise ValueError(f"unknown asset sources {unknown}; known: {list(SOURCES)}")
+        wanted = None if families is None else set(families)
+        excluded = set(exclude_families)
+        bad = sorted(((wanted or set()) | excluded) - known_families())
+        if bad:
+            raise ValueError(f"unknown families {bad}; known: {sorted(known_families())}")
+        self.margin = float(margin)
+        self.pybullet_missing: str | None = None
+        """Why no pybullet assets are listed, when pybullet was asked for and is unavailable."""
+
+        members: dict[str, dict[str, list[AssetRef] | None]] = {}
+        if "procedural" in self.sources:
+            for fam in procedural.FAMILIES:
+                members.setdefault(fam, {})["procedural"] = None
+        if "pybullet" in self.sources:
+            refs = pybullet_assets(pybullet_dir)
+            if not refs:
+                self.pybullet_missing = pybullet.pybullet_unavailable_reason(pybullet_dir)
+            for ref in refs:
+                members.setdefault(ref.family, {}).setdefault("pybullet", []).append(ref)
+        keep = {
+            fam: by_source
+            for fam, by_source in members.items()
+            if (wanted is None or fam in wanted) and fam not in excluded
+        }
+        if not keep:
+            why = f" ({self.pybullet_missing})" if self.pybullet_missing else ""
+            raise ValueError(f"no asset family left after filtering{why}")
+        self._members = keep
+        self.families: tuple[str, ...] = tuple(sorted(keep))
+        """The families of this library, sorted."""
+        self._refs = {r.name: r for by in keep.values() for r in by.get("pybullet") or ()}
+        self._load = functools.lru_cache(maxsize=cache_size)(self._load_uncached)
+        self._rng = np.random.default_rng(seed)
+
+    @property
+    def pybullet_refs(self) -> tuple[AssetRef, ...]:
+        """The pybullet assets this library can return."""
+        return tuple(self._refs.values())
+
+    def sources_of(self, family: str) -> tuple[str, ...]:
+        """The sources that provide ``family`` here, sorted."""
+        return tuple(sorted(self._members[family]))
+
+    def _load_uncached(self, ref: AssetRef) -> Asset:
+        return load_asset(ref, margin=self.margin)
+
+    def _pybullet(self, ref: AssetRef) -> Asset:
+        cached = self._load(ref)  # hand out a copy: callers may move the mesh
+        return Asset(cached.name, cached.family, cached.source, cached.licence, cached.mesh.copy())
+
+    def sample(self, rng: np.random.Generator | None = None) -> Asset:
+        """One asset: a family uniformly, a source of it uniformly, then an asset uniformly.
+
+        Args:
+            rng: the generator to draw from; None uses the library's own (seeded by ``seed``).
+        """
+        g = self._rng if rng is None else rng
+        family = self.families[int(g.integers(len(self.families)))]
+        by_source = self._members[family]
+        source = sorted(by_source)[int(g.integers(len(by_source)))]
+        if source == "procedural":
+            seed = int(g.integers(PROCEDURAL_SEEDS))
+            return procedural.make_procedural(family, seed, margin=self.margin)
+        refs = by_source[source]
+        return self._pybullet(refs[int(g.integers(len(refs)))])
+
+    def get(self, name: str) -> Asset:
+        """The asset called ``name`` (``procedural/<family>/<seed>`` or a pybullet name).
+
+        Raises:
+            KeyError: when the name is malformed or not in this library (e.g. its family is
+                excluded).
+        """
+        parts = name.split("/")
+        if len(parts) == 3 and parts[0] == "procedural":
+            family, seed = parts[1], parts[2]
+            if "procedural" not in self._members.get(family, {}) or not seed.isdigit():
+                raise KeyError(f"{name!r} is not a procedural asset of this library")
+            return procedural.make_procedural(family, int(seed), margin=self.margin)
+        if name in self._refs:
+            return self._pybullet(self._refs[name])
+        raise KeyError(f"no asset {name!r} in this library (families: {', '.join(self.families)})")
+
+    def __repr__(self) -> str:
+        return f"AssetLibrary(sources={self.sources}, families={len(self.families)})"
+
+
+__all__ = ["LICENCES", "PROCEDURAL_SEEDS", "SOURCES", "AssetLibrary", "known_families"]

@@ -1,0 +1,143 @@
+"""Drivers of ``mira-scene data objects|scenes``: seeded, deterministic, splittable generation.
+
+View ``j`` is generated from its own generator ``default_rng([seed, kind, j])``, so a sharded
+run (``--shard i/n`` takes the views ``j = i, i + n, ...``) writes exactly the files of an
+unsharded one. Samples are written as they are made; each shard's index is written last, so an
+interrupted shard leaves no index that points at missing files.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import OrderedDict
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from tqdm import tqdm
+
+from mirascene.assets import AssetLibrary
+from mirascene.config import DataConfig
+from mirascene.data.cases import CaseData, write_case
+from mirascene.data.shards import write_index, write_manifest, write_sample
+from mirascene.data.views import View, object_samples, object_view, scene_view
+from mirascene.export import SceneObject
+from mirascene.geometry.voxels import voxelize
+from mirascene.shard import Shard
+from mirascene.types import Asset
+
+Kind = Literal["objects", "scenes"]
+_KIND_CODE = {"objects": 0, "scenes": 1}
+
+
+@dataclass(frozen=True)
+class GenerationReport:
+    """What one shard wrote."""
+
+    views: int
+    samples: int
+    seconds: float
+    index: str
+
+
+class OccupancyCache:
+    """Canonical occupancy of assets by name (LRU; procedural assets rarely repeat, library
+    meshes often do)."""
+
+    def __init__(self, resolution: int, size: int = 256) -> None:
+        self.resolution, self.size = resolution, size
+        self._grids: OrderedDict[str, np.ndarray] = OrderedDict()
+
+    def __call__(self, asset: Asset) -> np.ndarray:
+        grid = self._grids.pop(asset.name, None)
+        if grid is None:
+            grid = voxelize(asset.mesh, self.resolution)
+        self._grids[asset.name] = grid
+        while len(self._grids) > self.size:
+            self._grids.popitem(last=False)
+        return grid
+
+
+def view_name(kind: Kind, j: int) -> str:
+    return f"{'obj' if kind == 'objects' else 'scn'}-{j:07d}"
+
+
+def make_view(kind: Kind, j: int, library: AssetLibrary, cfg: DataConfig, seed: int) -> View:
+    """View ``j`` of a run, from its own generator."""
+    rng = np.random.default_rng([seed, _KIND_CODE[kind], j])
+    name = view_name(kind, j)
+    if kind == "objects":
+        return object_view(library.sample(rng), rng, cfg, name)
+    lo, hi = cfg.scene_objects
+    assets = [library.sample(rng) for _ in range(int(rng.integers(lo, hi + 1)))]
+    return scene_view(assets, rng, cfg, name)
+
+
+def view_case(view: View) -> CaseData:
+    """A scene view as a benchmark case folder (DESIGN.md layout), ground truth included."""
+    res = view.result
+    image = np.clip(np.rint(res.rgb * 255.0), 0, 255).astype(np.uint8)
+    valid = res.depth > 0
+    c2w = np.linalg.inv(view.world_to_camera.matrix)
+    objects = [
+        SceneObject(f"object_{k:03d}", a.mesh, p)
+        for k, (a, p) in enumerate(zip(view.assets, view.poses))
+    ]
+    return CaseData(
+        image=image,
+        masks=res.instance[None] == np.arange(len(view.assets))[:, None, None],
+        depth=res.depth.astype(np.float32),
+        pcm=np.where(valid[..., None], np.nan_to_num(res.pcm), 0.0).astype(np.float32),
+        valid=valid,
+        camera=view.camera,
+        objects=objects,
+        c2w=c2w,
+    )
+
+
+def generate(
+    kind: Kind,
+    out: str | os.PathLike,
+    count: int,
+    cfg: DataConfig,
+    library: AssetLibrary,
+    seed: int = 0,
+    shard: Shard | None = None,
+    preset: str = "custom",
+    write_cases: bool = True,
+    progress: bool = True,
+) -> GenerationReport:
+    """Generate views ``shard.items(count)`` of ``kind`` into ``out``; scene views are also
+    written as case folders under ``out/cases/`` when ``write_cases``."""
+    out, shard = Path(out), shard or Shard()
+    t0 = time.perf_counter()
+    write_manifest(
+        out,
+        {
+            "kind": kind,
+            "preset": preset,
+            "seed": seed,
+            "count": count,
+            "config": asdict(cfg),
+            "families": list(library.families),
+        },
+    )
+    occupancy = OccupancyCache(cfg.occupancy_resolution)
+    entries, views = [], 0
+    items = shard.items(count)
+    bar = tqdm(items, desc=f"{kind} {shard}", unit="view", disable=not progress)
+    for j in bar:
+        view = make_view(kind, j, library, cfg, seed)
+        for sample in object_samples(view, cfg, occupancy):
+            entries.append(write_sample(out, f"{view.name}-{sample.index:02d}", sample))
+        if kind == "scenes" and write_cases and view.assets:
+            write_case(out / "cases" / view.name, view_case(view))
+        views += 1
+        bar.set_postfix(samples=len(entries))
+    index = write_index(out, entries, shard.index, shard.count)
+    return GenerationReport(views, len(entries), time.perf_counter() - t0, str(index))
+
+
+__all__ = ["GenerationReport", "OccupancyCache", "generate", "make_view", "view_case", "view_name"]
