@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from mirascene.geometry.transforms import Y_UP_FROM_Z_UP, Z_UP_FROM_Y_UP
 from mirascene.io import write_bytes_atomic
 from mirascene.types import Sim3
 
@@ -47,18 +48,6 @@ __all__ = [
     "z_up_to_y_up",
 ]
 
-Y_UP_FROM_Z_UP = np.array(
-    [
-        [1.0, 0.0, 0.0, 0.0],
-        [0.0, 0.0, 1.0, 0.0],
-        [0.0, -1.0, 0.0, 0.0],
-        [0.0, 0.0, 0.0, 1.0],
-    ]
-)
-"""``(4, 4)`` rotation by -90 deg about +X: canonical Z-up ``(x, y, z)`` to glTF Y-up
-``(x, z, -y)``; ``+Z -> +Y``, ``+Y -> -Z``, ``+X`` fixed."""
-Z_UP_FROM_Y_UP = Y_UP_FROM_Z_UP.T.copy()
-"""``(4, 4)`` inverse of :data:`Y_UP_FROM_Z_UP` (+90 deg about X): ``(x, y, z) -> (x, -z, y)``."""
 
 _SIMILARITY_ATOL = 1e-5
 """Orthonormality tolerance for node matrices (files may store float32 matrices)."""

@@ -19,17 +19,12 @@ from typing import Literal
 import numpy as np
 import trimesh
 
+from mirascene.geometry.transforms import Z_UP_FROM_Y_UP
+
 UpAxis = Literal["y", "z"]
 """Up axis of a source mesh: ``"y"`` (glTF, most OBJ exports) or ``"z"`` (CAD, robotics)."""
 
-Y_UP_TO_Z_UP = np.array(
-    [
-        [1.0, 0.0, 0.0, 0.0],
-        [0.0, 0.0, -1.0, 0.0],
-        [0.0, 1.0, 0.0, 0.0],
-        [0.0, 0.0, 0.0, 1.0],
-    ]
-)
+Y_UP_TO_Z_UP = Z_UP_FROM_Y_UP
 """``(4, 4)`` rotation by +90 deg about X: maps a Y-up frame to the canonical Z-up frame."""
 
 

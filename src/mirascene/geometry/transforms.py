@@ -9,6 +9,19 @@ from __future__ import annotations
 
 import numpy as np
 
+Y_UP_FROM_Z_UP = np.array(
+    [
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+        [0.0, -1.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+)
+"""``(4, 4)`` rotation by -90 deg about +X: canonical Z-up ``(x, y, z)`` to glTF Y-up
+``(x, z, -y)``; ``+Z -> +Y``, ``+Y -> -Z``, ``+X`` fixed."""
+Z_UP_FROM_Y_UP = Y_UP_FROM_Z_UP.T.copy()
+"""``(4, 4)`` inverse of :data:`Y_UP_FROM_Z_UP` (+90 deg about X): ``(x, y, z) -> (x, -z, y)``."""
+
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     """Unit quaternions ``(..., 4)`` as ``(w, x, y, z)`` to rotation matrices ``(..., 3, 3)``.
@@ -154,6 +167,8 @@ def apply_similarity(
 
 
 __all__ = [
+    "Y_UP_FROM_Z_UP",
+    "Z_UP_FROM_Y_UP",
     "apply_similarity",
     "axis_angle_to_matrix",
     "matrix_to_quaternion",
