@@ -3,7 +3,7 @@
 # project machines and the Debian packages the chosen extras need.
 #
 #   bash scripts/setup.sh            runtime only (enough for `mira-scene demo`)
-#   bash scripts/setup.sh --test     + pytest, hypothesis
+#   bash scripts/setup.sh --test     + pytest, hypothesis, open3d-cpu (cross-checks; libusb-1.0-0)
 #   bash scripts/setup.sh --bench    + open3d-cpu (benchmark peer; installs Debian libusb-1.0-0)
 #   bash scripts/setup.sh --dev      + ruff
 #
@@ -32,7 +32,7 @@ if ! "$py" -c 'import sys; sys.exit(sys.version_info < (3, 10))' 2>/dev/null; th
 fi
 
 need_apt=()
-if [[ " ${extras[*]} " == *" bench "* ]] && ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+if [[ " ${extras[*]} " =~ " "(bench|test)" " ]] && ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   need_apt+=(libusb-1.0-0)  # open3d's native module links against it
 fi
 if [ ${#need_apt[@]} -gt 0 ]; then
