@@ -126,3 +126,20 @@ def test_preview_command_writes_a_sheet(scene_dir, tmp_path):
     assert main(["data", "preview", str(scene_dir), "--out", str(out), "--count", "2"]) == 0
     assert out.stat().st_size > 1000
     assert Path(out).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_data_objects_command(tmp_path, capsys):
+    from mirascene.cli import main
+
+    out = tmp_path / "objects"
+    args = ["data", "objects", "--out", str(out), "--count", "3", "--preset", "tiny"]
+    assert main([*args, "--quiet", "--sources", "procedural", "--exclude-families", "mug"]) == 0
+    assert "wrote 3 samples from 3 objects views" in capsys.readouterr().out
+    entries = read_index(out)
+    assert len(entries) == 3 and all(e["family"] != "mug" for e in entries)
+    assert SampleDataset(out)[0]["crop_image"].shape == (3, CFG.ccm_resolution, CFG.ccm_resolution)
+    for bad in (["--shard", "3/2"], ["--count", "0"]):
+        with pytest.raises(SystemExit):
+            main([*args, *bad])
+    assert main([*args, "--image-size", "4"]) == 1  # DataConfig validation, reported by main
+    assert "image_size must be >= 16" in capsys.readouterr().err
