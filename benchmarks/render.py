@@ -52,6 +52,7 @@ import numpy as np
 
 from mirascene.geometry.transforms import random_rotation
 from mirascene.render import camera_rays, render, render_depth
+from mirascene.report import markdown_table
 from mirascene.types import PinholeCamera, PosedObject, Sim3
 
 CONDITIONS = (("single", 1, 256), ("single", 1, 518), ("scene", 5, 256), ("scene", 5, 518))
@@ -178,12 +179,7 @@ def table(rows) -> str:
         ("views_per_s", "views / s", "{:.1f}"),
         ("time_vs_open3d", "time / open3d", "{:.2f}"),
     )
-    head = [t for _, t, _ in cols]
-    body = [[f.format(r[k]) for k, _, f in cols] for r in rows]
-    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
-    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"
-    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
-    return "\n".join([line(head), sep, *(line(b) for b in body)])
+    return markdown_table(rows, cols)
 
 
 def main() -> int:

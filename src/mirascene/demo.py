@@ -20,6 +20,7 @@ from mirascene.evaluate.metrics import PoseError, pose_error
 from mirascene.geometry.align import estimate_similarity
 from mirascene.geometry.joint import estimate_joint_similarity
 from mirascene.geometry.transforms import random_rotation
+from mirascene.report import markdown_table
 from mirascene.synthetic import SyntheticCorrespondences, random_pose, synthesize_correspondences
 from mirascene.types import Sim3, SimilarityFit
 
@@ -160,7 +161,7 @@ def summarize(results: Sequence[TrialResult]) -> list[dict]:
 COLUMNS = (
     ("method", "method", "{}"),
     ("rotation_deg", "rot err (deg)", "{:.3f}"),
-    ("scale_rel", "scale err (%)", "{:.2%}"),
+    ("scale_rel", "scale err", "{:.2%}"),
     ("translation_rel", "trans err (diag)", "{:.4f}"),
     ("mean_box_iou", "box 3D-IoU", "{:.4f}"),
     ("inlier_ratio", "inliers", "{:.3f}"),
@@ -170,18 +171,7 @@ COLUMNS = (
 
 def format_table(rows: Sequence[Mapping], columns=COLUMNS) -> str:
     """A Markdown table of summary rows (medians, mean 3D-IoU)."""
-    head = [title for _, title, _ in columns]
-    body = [
-        [
-            fmt.format(r[key]).replace("%", " %") if key == "scale_rel" else fmt.format(r[key])
-            for key, _, fmt in columns
-        ]
-        for r in rows
-    ]
-    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
-    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"
-    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
-    return "\n".join([line(head), sep, *(line(b) for b in body)])
+    return markdown_table(rows, columns)
 
 
 def run_alignment_demo(
