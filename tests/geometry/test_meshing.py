@@ -24,9 +24,11 @@ def test_sphere_volume_and_radius():
 def test_surface_voxels_of_a_box_give_back_the_box(n):
     ext = np.array([0.6, 0.4, 0.8])
     mesh = occupancy_to_mesh(voxelize(trimesh.creation.box(extents=ext), n))
-    # surface voxels are one or two voxels thick, so the surface is known to within a voxel
-    assert np.all(np.abs(mesh.extents - ext) <= 1.0 / n)
-    assert np.prod(ext - 1.0 / n) <= mesh.volume <= np.prod(ext + 1.0 / n)
+    # surface voxels are one or two voxels thick (two where a face lies on a voxel boundary,
+    # as at n = 40), so each face is known to within about three quarters of a voxel
+    tol = 1.5 / n
+    assert np.all(np.abs(mesh.extents - ext) <= tol)
+    assert np.prod(ext - tol) <= mesh.volume <= np.prod(ext + tol)
 
 
 def test_empty_and_bad_grids():
