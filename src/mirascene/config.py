@@ -138,6 +138,14 @@ class DataConfig:
         _require(
             self, "fov_deg", 0 < self.fov_deg[0] <= self.fov_deg[1] < 180, "must be in (0, 180)"
         )
+        for name in ("elevation_deg", "scene_elevation_deg"):
+            lo, hi = getattr(self, name)
+            _require(self, name, -90 < lo <= hi < 90, "must be lo <= hi inside (-90, 90)")
+        lo, hi = self.distance_margin
+        _require(self, "distance_margin", 1 <= lo <= hi, "must be 1 <= lo <= hi")
+        lo, hi = self.object_size
+        _require(self, "object_size", 0 < lo <= hi < float("inf"), "must be 0 < lo <= hi")
+        _require(self, "min_visible_pixels", self.min_visible_pixels >= 1, "must be >= 1")
 
 
 def data_preset(name: str = "paper") -> DataConfig:

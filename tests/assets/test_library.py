@@ -113,3 +113,5 @@ def test_pybullet_get_is_cached_and_copied():
     assert lib._load.cache_info().hits == 1
     assert b.mesh.visual.kind == "texture"
     assert lib.sample().name == "pybullet/duck"
+    assert lib.sample().mesh is lib.sample().mesh  # sampling shares the cached mesh
+    assert lib.get("pybullet/duck").mesh is not b.mesh  # get() hands out copies

@@ -143,3 +143,27 @@ def test_data_objects_command(tmp_path, capsys):
             main([*args, *bad])
     assert main([*args, "--image-size", "4"]) == 1  # DataConfig validation, reported by main
     assert "image_size must be >= 16" in capsys.readouterr().err
+
+
+def test_reruns_refuse_other_datasets_and_shards_must_be_complete(tmp_path):
+    out = tmp_path / "d"
+    generate("objects", out, 2, CFG, LIB, seed=0, progress=False)
+    with pytest.raises(ValueError, match="seed"):
+        generate("objects", out, 2, CFG, LIB, seed=1, progress=False)
+    generate("objects", out, 2, CFG, LIB, seed=0, progress=False)  # the same run again is fine
+    half = tmp_path / "half"
+    generate("objects", half, 4, CFG, LIB, seed=0, shard=Shard(1, 2), progress=False)
+    with pytest.raises(ValueError, match=r"shards \[0\] of 2 are missing"):
+        read_index(half)
+    assert [e["view"] for e in read_index(half, partial=True)] == ["obj-0000001", "obj-0000003"]
+    with pytest.raises(ValueError, match="no family"):
+        SampleDataset(out, exclude_families=["no-such-family"])
+
+
+def test_scene_with_every_object_dropped_is_consistent():
+    import dataclasses
+
+    cfg = dataclasses.replace(CFG, min_visible_pixels=10**6)
+    view = make_view("scenes", 0, LIB, cfg, seed=0)
+    assert view.assets == () and view.poses == ()
+    assert (view.result.instance == -1).all()

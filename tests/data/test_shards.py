@@ -63,9 +63,16 @@ def test_index_merges_shards_and_reports_corruption(tmp_path):
     write_manifest(tmp_path, {"kind": "objects"})
     with pytest.raises(ValueError, match="no index files"):
         read_index(tmp_path)
-    write_index(tmp_path, [{"id": "b", "family": "x"}], 1, 2)
-    write_index(tmp_path, [{"id": "a", "family": "y"}, {"id": "c", "family": "x"}], 0, 2)
+    entry = lambda i: {"id": i, "family": "x", "file": f"samples/{i}.npz"}
+    write_index(tmp_path, [entry("b")], 1, 2)
+    with pytest.raises(ValueError, match="missing"):
+        read_index(tmp_path)
+    write_index(tmp_path, [entry("a"), entry("c")], 0, 2)
     assert [e["id"] for e in read_index(tmp_path)] == ["a", "b", "c"]
+    write_index(tmp_path, [entry("a")], 0, 1)  # a stale index of another shard count
+    with pytest.raises(ValueError, match="different shard counts"):
+        read_index(tmp_path)
+    (tmp_path / "index" / "00000-of-00001.jsonl").unlink()
     (tmp_path / "index" / "00001-of-00002.jsonl").write_text("{broken\n")
     with pytest.raises(ValueError, match=r"00001-of-00002\.jsonl:1"):
         read_index(tmp_path)

@@ -186,7 +186,7 @@ def test_strategies_agree(seed):
     objects = random_scene(rng, 5, cam)
     floor = PosedObject(ground_plane(size=30.0), level_camera_pose(1.0, pitch=0.2))
     env = [floor] if seed % 2 else []
-    a = render(objects, cam, environment=env)
+    a = render(objects, cam, environment=env, strategy="combined")
     b = render(objects, cam, environment=env, strategy="instanced")
     assert (a.instance != b.instance).sum() <= 3
     assert (a.amodal != b.amodal).sum() <= 3

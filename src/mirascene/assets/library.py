@@ -123,9 +123,12 @@ class AssetLibrary:
     def _load_uncached(self, ref: AssetRef) -> Asset:
         return load_asset(ref, margin=self.margin)
 
-    def _pybullet(self, ref: AssetRef) -> Asset:
-        cached = self._load(ref)  # hand out a copy: callers may move the mesh
-        return Asset(cached.name, cached.family, cached.source, cached.licence, cached.mesh.copy())
+    def _pybullet(self, ref: AssetRef, copy: bool = False) -> Asset:
+        """The cached asset, shared by :meth:`sample` (the data engine never moves a mesh, and
+        sharing keeps the Embree scene the renderer caches on it) and copied by :meth:`get`
+        (callers may edit what they ask for by name)."""
+        a = self._load(ref)
+        return Asset(a.name, a.family, a.source, a.licence, a.mesh.copy()) if copy else a
 
     def sample(self, rng: np.random.Generator | None = None) -> Asset:
         """One asset: a family uniformly, a source of it uniformly, then an asset uniformly.
@@ -157,7 +160,7 @@ class AssetLibrary:
                 raise KeyError(f"{name!r} is not a procedural asset of this library")
             return procedural.make_procedural(family, int(seed), margin=self.margin)
         if name in self._refs:
-            return self._pybullet(self._refs[name])
+            return self._pybullet(self._refs[name], copy=True)
         raise KeyError(f"no asset {name!r} in this library (families: {', '.join(self.families)})")
 
     def __repr__(self) -> str:

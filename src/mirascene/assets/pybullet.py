@@ -248,13 +248,17 @@ def load_asset(ref: AssetRef, margin: float = 0.02) -> Asset:
     Raises:
         ValueError: naming the file, when it is missing or unreadable.
     """
-    if ref.path.suffix.lower() == ".urdf":
-        mesh = urdf_visual_mesh(ref.path)
-    else:
-        mesh = _plain(read_mesh(ref.path), None)
-    return Asset(
-        ref.name, ref.family, ref.source, ref.licence, normalize_mesh(mesh, margin, ref.up)
-    )
+    try:
+        if ref.path.suffix.lower() == ".urdf":
+            mesh = urdf_visual_mesh(ref.path)
+        else:
+            mesh = _plain(read_mesh(ref.path), None)
+        mesh = normalize_mesh(mesh, margin, ref.up)
+    except ValueError as err:
+        raise ValueError(err if str(ref.path) in str(err) else f"{ref.path}: {err}") from err
+    except Exception as err:  # malformed URDF attributes, degenerate meshes
+        raise ValueError(f"{ref.path}: cannot load ({type(err).__name__}: {err})") from err
+    return Asset(ref.name, ref.family, ref.source, ref.licence, mesh)
 
 
 __all__ = [

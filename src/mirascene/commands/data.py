@@ -8,13 +8,14 @@ mira-scene data preview DIR [--out sheet.png] [--count 8]
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from mirascene.cli import add_config_arguments, config_from_args, positive_int
 from mirascene.config import PRESETS, DataConfig, data_preset
 from mirascene.shard import Shard
 
-SOURCES = ("procedural", "pybullet")
+SOURCES = ("procedural", "pybullet")  # mirascene.assets.SOURCES, without importing trimesh
 
 
 def _shard(text: str) -> Shard:
@@ -78,6 +79,12 @@ def run_generate(args: argparse.Namespace) -> int:
         families=args.families,
         exclude_families=tuple(args.exclude_families),
     )
+    if library.pybullet_missing:
+        print(
+            f"warning: no pybullet assets ({library.pybullet_missing}); "
+            f"using {len(library.families)} families",
+            file=sys.stderr,
+        )
     report = generate(
         args.kind,
         args.out,

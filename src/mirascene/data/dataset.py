@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mirascene.data.shards import load_sample, read_index
+from mirascene.data.shards import load_sample, read_index, read_manifest
 from mirascene.geometry.transforms import matrix_to_quaternion
 from mirascene.geometry.voxels import voxel_centers
 from mirascene.types import ObjectSample
@@ -40,7 +40,10 @@ class SampleDataset(Dataset):
         root: the data directory.
         families: keep only these asset families (e.g. held-out validation families).
         exclude_families: drop these families (e.g. held out of training).
-        coord_cube_resolution: ``G`` of the Coord Cube target.
+        coord_cube_resolution: ``G`` of the Coord Cube target; default: the data config's.
+
+    Raises:
+        ValueError: a family filter naming a family the data directory does not hold.
     """
 
     def __init__(
@@ -48,9 +51,17 @@ class SampleDataset(Dataset):
         root: str | os.PathLike,
         families: Sequence[str] | None = None,
         exclude_families: Sequence[str] = (),
-        coord_cube_resolution: int = 32,
+        coord_cube_resolution: int | None = None,
     ) -> None:
         self.root = root
+        manifest = read_manifest(root)
+        known = set(manifest.get("families", ()))
+        asked = sorted(set(families or ()) | set(exclude_families))
+        unknown = [f for f in asked if known and f not in known]
+        if unknown:
+            raise ValueError(f"{root}: no family {unknown} in this data (has {sorted(known)})")
+        if coord_cube_resolution is None:
+            coord_cube_resolution = int(manifest.get("config", {}).get("coord_cube_resolution", 32))
         entries = read_index(root)
         if families is not None:
             entries = [e for e in entries if e["family"] in set(families)]

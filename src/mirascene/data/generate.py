@@ -8,6 +8,7 @@ interrupted shard leaves no index that points at missing files.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections import OrderedDict
@@ -21,7 +22,7 @@ from tqdm import tqdm
 from mirascene.assets import AssetLibrary
 from mirascene.config import DataConfig
 from mirascene.data.cases import CaseData, write_case
-from mirascene.data.shards import write_index, write_manifest, write_sample
+from mirascene.data.shards import read_manifest, write_index, write_manifest, write_sample
 from mirascene.data.views import View, object_samples, object_view, scene_view
 from mirascene.export import SceneObject
 from mirascene.geometry.voxels import voxelize
@@ -58,6 +59,21 @@ class OccupancyCache:
         while len(self._grids) > self.size:
             self._grids.popitem(last=False)
         return grid
+
+
+def _claim(out: Path, manifest: dict, shard: Shard) -> None:
+    """Make ``out`` ready for this shard: refuse a directory that holds a different dataset,
+    and drop this shard's old index first, so that an interrupted rerun never leaves an index
+    that describes files it did not write."""
+    if (out / "dataset.json").exists():
+        old = read_manifest(out)
+        changed = [k for k, v in manifest.items() if json.loads(json.dumps(v)) != old.get(k)]
+        if changed:
+            raise ValueError(
+                f"{out}: holds a different dataset ({', '.join(changed)} differ); "
+                "write to a new --out or remove it"
+            )
+    (out / "index" / f"{shard.index:05d}-of-{shard.count:05d}.jsonl").unlink(missing_ok=True)
 
 
 def view_name(kind: Kind, j: int) -> str:
@@ -113,17 +129,17 @@ def generate(
     written as case folders under ``out/cases/`` when ``write_cases``."""
     out, shard = Path(out), shard or Shard()
     t0 = time.perf_counter()
-    write_manifest(
-        out,
-        {
-            "kind": kind,
-            "preset": preset,
-            "seed": seed,
-            "count": count,
-            "config": asdict(cfg),
-            "families": list(library.families),
-        },
-    )
+    manifest = {
+        "kind": kind,
+        "preset": preset,
+        "seed": seed,
+        "count": count,
+        "config": asdict(cfg),
+        "families": list(library.families),
+        "pybullet_data": library.pybullet_missing or "present",
+    }
+    _claim(out, manifest, shard)
+    write_manifest(out, manifest)
     occupancy = OccupancyCache(cfg.occupancy_resolution)
     entries, views = [], 0
     items = shard.items(count)

@@ -94,7 +94,7 @@ def write_sample(root: str | os.PathLike, sample_id: str, sample: ObjectSample) 
 
 def load_sample(root: str | os.PathLike, entry: dict) -> ObjectSample:
     """Read one sample back; a missing or corrupt file raises ``ValueError`` naming it."""
-    path = Path(root) / entry["file"]
+    path = Path(root) / str(entry.get("file", "?"))
     try:
         with np.load(path, allow_pickle=False) as z:
             a = {k: z[k] for k in z.files}
@@ -148,20 +148,49 @@ def read_manifest(root: str | os.PathLike) -> dict:
     return manifest
 
 
-def read_index(root: str | os.PathLike) -> list[dict]:
-    """All index entries of a data directory, sorted by id (shards merged)."""
+def read_index(root: str | os.PathLike, partial: bool = False) -> list[dict]:
+    """All index entries of a data directory, sorted by id (shards merged).
+
+    Raises:
+        ValueError: no index, index files of different shard counts, a missing shard (unless
+            ``partial``), a corrupt line or duplicate ids.
+    """
     read_manifest(root)
     files = sorted((Path(root) / "index").glob("*.jsonl"))
     if not files:
         raise ValueError(f"{Path(root) / 'index'}: no index files (was generation interrupted?)")
+    counts = {_shard_of(f)[1] for f in files}
+    if len(counts) != 1:
+        raise ValueError(f"{Path(root) / 'index'}: index files of different shard counts {counts}")
+    (n_shards,) = counts
+    missing = sorted(set(range(n_shards)) - {_shard_of(f)[0] for f in files})
+    if missing and not partial:
+        raise ValueError(
+            f"{Path(root) / 'index'}: shards {missing} of {n_shards} are missing "
+            "(still running, or interrupted); pass partial=True to read what is there"
+        )
     entries = []
     for f in files:
         for n, line in enumerate(f.read_text().splitlines(), 1):
             try:
-                entries.append(json.loads(line))
-            except json.JSONDecodeError as err:
-                raise ValueError(f"{f}:{n}: corrupt index line ({err})") from err
+                entry = json.loads(line)
+                entry["id"], entry["file"]
+            except (json.JSONDecodeError, KeyError, TypeError) as err:
+                raise ValueError(f"{f}:{n}: corrupt index line ({err!r})") from err
+            entries.append(entry)
+    ids = [e["id"] for e in entries]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"{Path(root) / 'index'}: duplicate sample ids across index files")
     return sorted(entries, key=lambda e: e["id"])
+
+
+def _shard_of(path: Path) -> tuple[int, int]:
+    """``(i, n)`` of an index file named ``<i>-of-<n>.jsonl``."""
+    try:
+        i, n = path.stem.split("-of-")
+        return int(i), int(n)
+    except ValueError:
+        raise ValueError(f"{path}: not an index file name (<i>-of-<n>.jsonl)") from None
 
 
 __all__ = [

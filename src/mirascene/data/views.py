@@ -93,7 +93,7 @@ def scene_view(assets: list[Asset], rng: np.random.Generator, cfg: DataConfig, n
     floor = PosedObject(_floor(centre, 20 * radius + dist), w2c, _floor_colour(rng))
     background = Background.random(rng)
     keep = list(range(len(assets)))
-    while True:
+    while True:  # ends: each round drops an object, and an empty view has nothing to drop
         poses = [compose(w2c, placements[k].pose) for k in keep]
         objects = [PosedObject(assets[k].mesh, p) for k, p in zip(keep, poses)]
         result = render(objects, camera, environment=[floor], background=background)
@@ -102,8 +102,6 @@ def scene_view(assets: list[Asset], rng: np.random.Generator, cfg: DataConfig, n
         if not small.any():
             break
         keep = [k for k, s in zip(keep, small) if not s]
-        if not keep:
-            break
     return View(result, camera, tuple(assets[k] for k in keep), tuple(poses), w2c, name)
 
 
