@@ -50,12 +50,26 @@ def test_points_round_trip():
 def test_lattice_spacing():
     tri = np.array([[[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, 0.2, 0.0]]])
     pts = surface_samples(tri, 0.01)
-    n = 37  # ceil(longest edge / spacing) = ceil(0.3606 / 0.01)
-    assert len(pts) == (n + 1) * (n + 2) // 2
-    # every point of the triangle is within one lattice cell of a sample
-    probe = np.random.default_rng(1).dirichlet((1, 1, 1), 500) @ tri[0]
+    # every sample lies on the triangle (z = 0, barycentric coordinates >= 0) ...
+    assert np.all(pts[:, 2] == 0) and np.all(pts[:, :2] >= -1e-12)
+    assert np.all(pts[:, 0] / 0.3 + pts[:, 1] / 0.2 <= 1 + 1e-9)
+    # ... the corners are samples, and every point of the triangle is within the spacing
+    for corner in tri[0]:
+        assert np.linalg.norm(pts - corner, axis=1).min() < 1e-12
+    probe = np.random.default_rng(1).dirichlet((1, 1, 1), 2000) @ tri[0]
     d = np.linalg.norm(probe[:, None] - pts[None], axis=2).min(1)
-    assert d.max() < 0.01
+    assert d.max() <= 0.01
+    # the lattice runs along the two shorter edges: about (0.3 / s) (0.2 / s) / 2 samples,
+    # not the (0.36 / s)^2 / 2 of a lattice stepped by the longest edge
+    assert len(pts) < 0.6 * (37 + 1) * (37 + 2) / 2
+
+
+def test_thin_triangles_are_sampled_cheaply():
+    tri = np.array([[[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.001, 0.0]]])
+    pts = surface_samples(tri, 0.001)
+    assert len(pts) < 5 * 501  # a strip of samples, not a 500 x 500 lattice
+    probe = np.random.default_rng(2).dirichlet((1, 1, 1), 500) @ tri[0]
+    assert np.linalg.norm(probe[:, None] - pts[None], axis=2).min(1).max() <= 0.001
 
 
 @pytest.fixture(scope="module")

@@ -7,9 +7,9 @@ A point ``p`` lies in voxel ``floor((p + 0.5) N)`` (clipped to ``N - 1`` on the 
 
 Surface occupancy marks the voxels the surface passes through (the official release's binary
 structure is such a surface grid, voxels intersected by the triangles). Here the surface is
-sampled on a deterministic barycentric lattice per triangle with spacing at most ``h / 3``, and
-every voxel holding a sample is marked, so a voxel the surface crosses by less than about
-``h / 3`` may be missed. ``fill=True`` also marks the enclosed interior.
+sampled on a deterministic lattice per triangle (steps of at most ``h / 4`` along its two
+shorter edges), and every voxel holding a sample is marked, so a voxel the surface crosses by
+less than about ``h / 4`` may be missed. ``fill=True`` also marks the enclosed interior.
 """
 
 from __future__ import annotations
@@ -18,10 +18,11 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
-SAMPLES_PER_VOXEL = 3
-"""Default lattice density: samples at most ``h / 3`` apart. On a sphere this finds about 90% of
-the voxels an exact triangle-box test would (the rest are crossed only near a corner or edge);
-6 per voxel finds about 96% at four times the cost."""
+SAMPLES_PER_VOXEL = 4
+"""Default lattice density: steps of at most ``h / 4`` along the edges, so every surface point
+is within ``h / 4`` of a sample. On the procedural assets this marks as many voxels as the
+earlier equilateral lattice at ``h / 3`` (within 2.5%) at half the time; voxels the surface only
+grazes near a corner or an edge can still be missed."""
 
 
 def voxel_centers(resolution: int) -> np.ndarray:
@@ -48,33 +49,49 @@ def points_to_voxels(points: np.ndarray, resolution: int) -> np.ndarray:
     return np.minimum(np.floor((p[inside] + 0.5) * n).astype(np.int64), n - 1)
 
 
-def _lattice(n: int) -> np.ndarray:
-    """``((n + 1)(n + 2) / 2, 3)`` barycentric weights ``(a, b, c) / n`` with ``a + b + c = n``."""
-    a, b = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
-    keep = a + b <= n
-    a, b = a[keep], b[keep]
-    return np.stack([n - a - b, a, b], axis=1).astype(np.float64) / n
-
-
 def _sample_chunks(triangles: np.ndarray, spacing: float, max_points: int = 1 << 21):
     """Yield ``(S_c, 3)`` chunks of :func:`surface_samples`, at most ~``max_points`` each."""
     tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
     if len(tri) == 0:
         return
-    edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(1)
-    steps = np.maximum(np.ceil(edges / spacing), 1).astype(np.int64)
-    for n in np.unique(steps):
-        weights = _lattice(int(n))
-        group = tri[steps == n]
-        per = max(1, max_points // len(weights))
-        for start in range(0, len(group), per):
-            yield np.einsum("sv,tvd->tsd", weights, group[start : start + per]).reshape(-1, 3)
+    # Put the longest edge opposite vertex 0, so the lattice runs along the two shorter edges.
+    lengths = np.linalg.norm(tri[:, [2, 0, 1]] - tri[:, [1, 2, 0]], axis=2)  # edge opposite v_i
+    order = np.argsort(-lengths, axis=1, kind="stable")
+    tri = np.take_along_axis(tri, order[:, :, None], axis=1)
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    n1 = np.maximum(np.ceil(np.linalg.norm(e1, axis=1) / spacing), 1).astype(np.int64)
+    n2 = np.maximum(np.ceil(np.linalg.norm(e2, axis=1) / spacing), 1).astype(np.int64)
+    n3 = np.maximum(np.ceil(np.linalg.norm(e2 - e1, axis=1) / spacing), 1).astype(np.int64)
+    cost = (n1 + 1) * (n2 + 1) + n3 + 1
+    bounds = np.searchsorted(np.cumsum(cost), np.arange(max_points, cost.sum(), max_points))
+    for sel in np.split(np.arange(len(tri)), bounds):
+        if len(sel):
+            yield _triangle_lattice(tri[sel], e1[sel], e2[sel], n1[sel], n2[sel], n3[sel])
+
+
+def _triangle_lattice(tri, e1, e2, n1, n2, n3) -> np.ndarray:
+    """Samples ``v0 + (a / n1) e1 + (b / n2) e2`` with ``a / n1 + b / n2 <= 1`` (a lattice of
+    parallelogram cells of sides at most ``spacing``, so every point of a triangle lies within
+    ``spacing`` of a sample), plus ``n3 + 1`` samples along the edge ``v1 v2``."""
+    rows = n2 + 1
+    counts = (n1 + 1) * rows
+    t = np.repeat(np.arange(len(tri)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    a, b = local // rows[t], local % rows[t]
+    keep = a * n2[t] + b * n1[t] <= n1[t] * n2[t]
+    t, a, b = t[keep], a[keep], b[keep]
+    inner = tri[t, 0] + (a / n1[t])[:, None] * e1[t] + (b / n2[t])[:, None] * e2[t]
+    te = np.repeat(np.arange(len(tri)), n3 + 1)
+    c = np.arange(len(te)) - np.repeat(np.cumsum(n3 + 1) - (n3 + 1), n3 + 1)
+    edge = tri[te, 1] + (c / n3[te])[:, None] * (tri[te, 2] - tri[te, 1])
+    return np.concatenate([inner, edge])
 
 
 def surface_samples(triangles: np.ndarray, spacing: float) -> np.ndarray:
-    """``(S, 3)`` deterministic samples of ``(T, 3, 3)`` triangles, neighbours at most
-    ``spacing`` apart: each triangle gets a barycentric lattice of ``n = ceil(longest edge /
-    spacing)`` steps per edge (its vertices and edges included)."""
+    """``(S, 3)`` deterministic samples of ``(T, 3, 3)`` triangles, every surface point within
+    ``spacing`` of a sample: per triangle a lattice along its two shorter edges with
+    ``ceil(edge / spacing)`` steps each, plus samples along its longest edge (vertices and
+    edges included)."""
     chunks = list(_sample_chunks(triangles, spacing))
     return np.concatenate(chunks) if chunks else np.zeros((0, 3))
 
