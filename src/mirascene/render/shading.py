@@ -100,6 +100,23 @@ def _rgb(rgba) -> np.ndarray:
     return out / 255.0 if c.dtype.kind in "ui" else out
 
 
+_TEXTURES: dict[int, tuple[object, np.ndarray]] = {}
+"""Decoded texture arrays by ``id`` of their PIL image (the image is kept alive beside it, so
+the id cannot be reused); decoding a large texture costs more than shading a view."""
+
+
+def _texture_pixels(image) -> np.ndarray:
+    if not hasattr(image, "convert"):
+        return np.asarray(image)
+    hit = _TEXTURES.get(id(image))
+    if hit is None or hit[0] is not image:
+        if len(_TEXTURES) >= 64:
+            _TEXTURES.pop(next(iter(_TEXTURES)))
+        hit = (image, np.asarray(image.convert("RGB")))
+        _TEXTURES[id(image)] = hit
+    return hit[1]
+
+
 def _texture_albedo(visual, corners: np.ndarray, bary: np.ndarray) -> np.ndarray:
     material = getattr(visual, "material", None)
     image = getattr(material, "baseColorTexture", None)
@@ -110,7 +127,7 @@ def _texture_albedo(visual, corners: np.ndarray, bary: np.ndarray) -> np.ndarray
         main = getattr(material, "main_color", None)
         color = _rgb(main) if main is not None else np.full(3, GREY)
         return np.broadcast_to(color, (len(bary), 3)).copy()
-    pixels = np.asarray(image.convert("RGB") if hasattr(image, "convert") else image)
+    pixels = _texture_pixels(image)
     uv_hit = np.einsum("nk,nkc->nc", bary, np.asarray(uv, dtype=np.float64)[corners])
     albedo = sample_texture(pixels, uv_hit)[:, :3]
     if albedo.shape[1] == 1:
