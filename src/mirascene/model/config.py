@@ -1,0 +1,316 @@
+"""Configurations of the co-generation model and its presets (paper, Appendix "Architecture and
+Image Conditioning", "Training Settings", "Details of Layout Representations").
+
+Each field carries a docstring (the string literal below it, read by
+:func:`mirascene.config.field_docs`). :class:`ModelConfig` bundles the parts; :func:`paper` and
+:func:`tiny` build it. ``paper`` holds the paper's sizes (24 layers, width 1024, 16 heads, CCM
+296 / patch 8, occupancy 64^3, latent 16^3 x 8, DINOv2 ViT-L/14 at 518 px); ``tiny`` keeps every
+mechanism at sizes that train on two CPU cores. Configs serialise to plain dicts
+(:func:`config_to_dict`) and back (:func:`config_from_dict`) for ``config.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+
+from mirascene.config import _check_preset, _require
+
+LAYOUTS = ("ccm", "raw", "coord_cube")
+"""Layout streams: ``ccm`` (the paper's), ``raw`` (8 pose tokens), ``coord_cube`` (scene-space
+positions of a canonical grid)."""
+
+
+@dataclass(frozen=True)
+class VAEConfig:
+    """The sparse-structure VAE: occupancy ``N^3`` <-> latent ``(N / 2^(L-1))^3 x C``."""
+
+    resolution: int = 64
+    """``N``: side of the binary occupancy grid."""
+    latent_channels: int = 8
+    """``C``: channels of the latent grid."""
+    channels: tuple[int, ...] = (32, 128, 512)
+    """Encoder widths, one per resolution level (each level after the first halves the grid);
+    the decoder uses them reversed."""
+    res_blocks: int = 2
+    """Residual blocks per resolution level."""
+    middle_blocks: int = 2
+    """Residual blocks at the latent resolution."""
+    dice_weight: float = 1.0
+    """Weight of the soft Dice term of the reconstruction loss (BCE has weight 1)."""
+    kl_weight: float = 1e-3
+    """Weight of the KL term (mean over latent elements)."""
+
+    def __post_init__(self) -> None:
+        _require(self, "channels", len(self.channels) >= 1, "needs at least one level")
+        _require(self, "channels", all(c >= 1 for c in self.channels), "must be >= 1")
+        step = 2 ** (len(self.channels) - 1)
+        _require(self, "resolution", self.resolution % step == 0, f"must be divisible by {step}")
+        _require(self, "latent_channels", self.latent_channels >= 1, "must be >= 1")
+        _require(self, "res_blocks", self.res_blocks >= 0, "must be >= 0")
+        _require(self, "middle_blocks", self.middle_blocks >= 0, "must be >= 0")
+        _require(self, "kl_weight", self.kl_weight >= 0, "must be >= 0")
+        _require(self, "dice_weight", self.dice_weight >= 0, "must be >= 0")
+
+    @property
+    def latent_resolution(self) -> int:
+        """``D``: side of the latent grid."""
+        return self.resolution // 2 ** (len(self.channels) - 1)
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """The image encoder whose patch tokens condition both streams."""
+
+    kind: str = "dinov2"
+    """``dinov2`` (``transformers.Dinov2Model``, weights from a local folder only) or ``conv``
+    (a small trainable patch encoder for ``tiny``)."""
+    image_size: int = 518
+    """Every conditioning image (full view, mask, crop, crop mask) is resized to this square."""
+    patch_size: int = 14
+    """Patch side; ``(image_size / patch_size)^2`` tokens per image."""
+    hidden_size: int = 1024
+    """Width of the encoder's tokens (the cross-attention key/value dimension)."""
+    layers: int = 24
+    """Transformer layers (``dinov2``) or residual conv blocks (``conv``)."""
+    heads: int = 16
+    """Attention heads (``dinov2`` only)."""
+    freeze: bool = True
+    """Keep the encoder's weights fixed (features are computed without gradients)."""
+
+    def __post_init__(self) -> None:
+        _require(self, "kind", self.kind in ("dinov2", "conv"), "must be 'dinov2' or 'conv'")
+        _require(self, "patch_size", self.patch_size >= 1, "must be >= 1")
+        _require(
+            self, "image_size", self.image_size % self.patch_size == 0, "must divide by patch_size"
+        )
+        _require(self, "hidden_size", self.hidden_size >= 1, "must be >= 1")
+        _require(self, "layers", self.layers >= 0, "must be >= 0")
+        if self.kind == "dinov2":
+            _require(self, "heads", self.hidden_size % self.heads == 0, "must divide hidden_size")
+
+    @property
+    def tokens_per_image(self) -> int:
+        return (self.image_size // self.patch_size) ** 2
+
+
+@dataclass(frozen=True)
+class LayoutConfig:
+    """The layout stream and how its targets are normalised."""
+
+    kind: str = "ccm"
+    """``ccm``, ``raw`` or ``coord_cube``."""
+    ccm_resolution: int = 296
+    """``R``: the CCM (and the crop concatenated with it) is ``R x R``."""
+    ccm_patch: int = 8
+    """Patch of the strided convolution that tokenises the CCM (``(R / p)^2`` tokens)."""
+    coord_cube_resolution: int = 32
+    """``G``: the Coord Cube predicts the scene-space positions of a ``G^3`` canonical grid."""
+    coord_cube_patch: int = 2
+    """3D patch of the Coord Cube stream (``(G / p)^3`` tokens)."""
+    raw_tokens: int = 8
+    """Tokens of the Raw stream, one per pose scalar ``(s, q_w, q_x, q_y, q_z, t_x, t_y, t_z)``."""
+    point_map_patch: int = 8
+    """Raw / Coord Cube only: patch of the convolution that turns the crop's point map into
+    extra layout condition tokens (the geometry cue the paper gives the baselines)."""
+    ccm_scale: float = 2.0
+    """CCM target ``x0 = ccm_scale * C``: canonical ``[-0.5, 0.5]`` becomes ``[-1, 1]``."""
+    scene_scale: float = 4.0
+    """Scene-space lengths (translations, Coord Cube points, point-map inputs) are divided by
+    this; the Raw scale enters as ``log s``."""
+
+    def __post_init__(self) -> None:
+        _require(self, "kind", self.kind in LAYOUTS, f"must be one of {LAYOUTS}")
+        _require(self, "ccm_patch", self.ccm_patch >= 1, "must be >= 1")
+        _require(
+            self,
+            "ccm_resolution",
+            self.ccm_resolution % self.ccm_patch == 0,
+            "must divide by patch",
+        )
+        _require(self, "coord_cube_patch", self.coord_cube_patch >= 1, "must be >= 1")
+        _require(
+            self,
+            "coord_cube_resolution",
+            self.coord_cube_resolution % self.coord_cube_patch == 0,
+            "must divide by coord_cube_patch",
+        )
+        _require(self, "raw_tokens", self.raw_tokens == 8, "must be 8 (s, q, t)")
+        _require(
+            self,
+            "point_map_patch",
+            self.point_map_patch >= 1 and self.ccm_resolution % self.point_map_patch == 0,
+            "must be >= 1 and divide ccm_resolution",
+        )
+        _require(self, "ccm_scale", self.ccm_scale > 0, "must be > 0")
+        _require(self, "scene_scale", self.scene_scale > 0, "must be > 0")
+
+
+@dataclass(frozen=True)
+class TransformerConfig:
+    """The Mixture-of-Transformers DiT shared by the geometry and layout experts."""
+
+    width: int = 1024
+    """Token width of both streams."""
+    depth: int = 24
+    """Number of MoT blocks."""
+    heads: int = 16
+    """Attention heads (self- and cross-attention)."""
+    mlp_ratio: float = 4.0
+    """MLP hidden width over ``width``."""
+    geometry_patch: int = 1
+    """3D patch of the latent grid (``(D / p)^3`` geometry tokens)."""
+    position_embedding: str = "sincos"
+    """``sincos``: absolute 3D sin-cos added to the tokens (as the release); ``rope``: 3D rotary
+    embedding of queries and keys in the joint self-attention."""
+    z_layout: float = 0.0
+    """The layout plane ``z = z_layout`` of the shared 3D positional basis."""
+    joint_attention: bool = True
+    """``False``: each stream attends only to itself (the ablation "w/o joint attention")."""
+    shared_pe: bool = True
+    """``False``: layout tokens get a plain embedding of their own grid (2D for the CCM) instead
+    of positions in the shared 3D basis (the ablation "w/o shared PE")."""
+    qk_norm: bool = True
+    """Per-head RMS normalisation of queries and keys."""
+    rope_theta: float = 10000.0
+    """Base of the rotary (and sin-cos) frequencies."""
+    timestep_scale: float = 1000.0
+    """The flow time ``t in [0, 1]`` is embedded as ``timestep_scale * t``."""
+    frequency_dim: int = 256
+    """Width of the sinusoidal timestep features fed to the timestep MLP."""
+
+    def __post_init__(self) -> None:
+        _require(self, "heads", self.heads >= 1 and self.width % self.heads == 0, "must divide")
+        _require(self, "width", (self.width // self.heads) % 2 == 0, "head width must be even")
+        _require(self, "depth", self.depth >= 1, "must be >= 1")
+        _require(self, "mlp_ratio", self.mlp_ratio > 0, "must be > 0")
+        _require(self, "geometry_patch", self.geometry_patch >= 1, "must be >= 1")
+        ok = self.position_embedding in ("sincos", "rope")
+        _require(self, "position_embedding", ok, "must be 'sincos' or 'rope'")
+        _require(self, "frequency_dim", self.frequency_dim % 2 == 0, "must be even")
+        if self.position_embedding == "rope":
+            _require(self, "width", self.width // self.heads >= 6, "head width must be >= 6")
+
+    @property
+    def head_dim(self) -> int:
+        return self.width // self.heads
+
+
+@dataclass(frozen=True)
+class FlowConfig:
+    """Rectified flow training and sampling (paper, Appendix "Rectified Flow Background")."""
+
+    logit_mean: float = 0.0
+    """Mean of the logit-normal timestep density: ``t = sigmoid(m + s * n)``, ``n ~ N(0, 1)``."""
+    logit_std: float = 1.0
+    """Standard deviation ``s`` of the logit-normal timestep density."""
+    geometry_weight: float = 1.0
+    """``lambda_1`` of ``L = lambda_1 L_geo + lambda_2 L_layout``."""
+    layout_weight: float = 1.0
+    """``lambda_2``."""
+    condition_dropout: float = 0.1
+    """Training: probability that a sample's geometry conditions are zeroed (for CFG)."""
+    steps: int = 30
+    """Euler steps of the sampler."""
+    guidance_scale: float = 3.0
+    """Classifier-free guidance scale of the geometry stream (the layout stream takes the
+    conditional prediction)."""
+    shift: float = 1.0
+    """Time shift of the sampling grid, ``t' = shift t / (1 + (shift - 1) t)``; 1 is uniform."""
+
+    def __post_init__(self) -> None:
+        _require(self, "logit_std", self.logit_std > 0, "must be > 0")
+        _require(self, "condition_dropout", 0 <= self.condition_dropout <= 1, "must be in [0, 1]")
+        _require(self, "steps", self.steps >= 1, "must be >= 1")
+        _require(self, "shift", self.shift > 0, "must be > 0")
+        _require(self, "geometry_weight", self.geometry_weight >= 0, "must be >= 0")
+        _require(self, "layout_weight", self.layout_weight >= 0, "must be >= 0")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything the co-generation model needs; saved as its ``config.json``."""
+
+    vae: VAEConfig = field(default_factory=VAEConfig)
+    """The sparse-structure VAE whose latent the geometry stream denoises."""
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    """Image encoder of the conditions."""
+    layout: LayoutConfig = field(default_factory=LayoutConfig)
+    """The layout stream."""
+    transformer: TransformerConfig = field(default_factory=TransformerConfig)
+    """The MoT DiT."""
+    flow: FlowConfig = field(default_factory=FlowConfig)
+    """Training objective and sampler defaults."""
+
+    def __post_init__(self) -> None:
+        d, p = self.vae.latent_resolution, self.transformer.geometry_patch
+        _require(self, "transformer", d % p == 0, f"geometry_patch must divide the latent side {d}")
+
+
+def paper(layout: str = "ccm") -> ModelConfig:
+    """The paper's sizes (Appendix "Architecture and Image Conditioning"): 24 x 1024 x 16 MoT,
+    CCM 296 / patch 8, occupancy 64^3 -> latent 16^3 x 8 (patch 1: 4096 geometry tokens),
+    DINOv2 ViT-L/14 at 518 px, 30 Euler steps, CFG 3.0."""
+    return ModelConfig(layout=LayoutConfig(kind=layout))
+
+
+def tiny(layout: str = "ccm") -> ModelConfig:
+    """Every mechanism at CPU size: occupancy 32^3 -> latent 8^3 x 8 (patch 2: 64 tokens), CCM
+    64 / patch 8 (64 tokens), Coord Cube 32^3 / patch 4 (512 tokens), 4 x 128 x 4 MoT, a conv
+    encoder at 64 px (64 tokens per image, width 64)."""
+    return ModelConfig(
+        vae=VAEConfig(resolution=32, channels=(16, 32, 64), res_blocks=1, middle_blocks=1),
+        encoder=EncoderConfig(
+            kind="conv", image_size=64, patch_size=8, hidden_size=64, layers=2, freeze=False
+        ),
+        layout=LayoutConfig(kind=layout, ccm_resolution=64, coord_cube_patch=4),
+        transformer=TransformerConfig(width=128, depth=4, heads=4, geometry_patch=2),
+        flow=FlowConfig(steps=10),
+    )
+
+
+def preset(name: str = "paper", layout: str = "ccm") -> ModelConfig:
+    """:func:`paper` or :func:`tiny` by name."""
+    _check_preset(name)
+    return tiny(layout) if name == "tiny" else paper(layout)
+
+
+def config_to_dict(config: object) -> dict:
+    """A (nested) config dataclass as a JSON-ready dict (tuples become lists)."""
+    return dataclasses.asdict(config)  # type: ignore[arg-type]
+
+
+def config_from_dict(cls: type, data: dict):
+    """Rebuild dataclass ``cls`` from :func:`config_to_dict` output; unknown keys are an error,
+    missing keys take the field default."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown config keys {sorted(unknown)}")
+    kwargs = {}
+    for name, value in data.items():
+        kind = hints[name]
+        if dataclasses.is_dataclass(kind):
+            value = config_from_dict(kind, value)
+        elif typing.get_origin(kind) is tuple:
+            value = tuple(value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+__all__ = [
+    "LAYOUTS",
+    "EncoderConfig",
+    "FlowConfig",
+    "LayoutConfig",
+    "ModelConfig",
+    "TransformerConfig",
+    "VAEConfig",
+    "config_from_dict",
+    "config_to_dict",
+    "paper",
+    "preset",
+    "tiny",
+]
