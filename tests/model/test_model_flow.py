@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import pytest
 import torch
@@ -20,6 +19,7 @@ from mirascene.model import (
     sample,
     timesteps,
 )
+from mirascene.model.config import tiny
 from mirascene.model.flow import interpolate, masked_mse, sample_timesteps, velocity_target
 
 
@@ -128,14 +128,15 @@ def test_ccm_loss_ignores_invalid_pixels(micro, batch, perturbed):
     assert masked_mse(torch.ones(2, 3), torch.zeros(2, 3), torch.zeros(2, 1)) == 0
 
 
-def test_tiny_overfits_one_sample(micro, batch):
-    """A model fits one sample under a fixed draw of times and noise: the loss falls by 10x.
+def test_tiny_overfits_one_sample(batch):
+    """The ``tiny`` model fits one sample under a fixed draw of times and noise: the loss falls
+    by 10x (in about a minute on two CPU cores; timings live in benchmarks/model.py).
 
     (Fresh noise every step would measure the irreducible flow-matching variance instead; a
     fixed draw is the usual "overfit one batch" check of model, loss and gradients together.)
     """
     torch.manual_seed(0)
-    cfg = micro()
+    cfg = tiny()
     model = CoGenModel(cfg).train()
     vae = SparseStructureVAE(cfg.vae)
     one = batch(cfg, 1, seed=3)
@@ -145,7 +146,7 @@ def test_tiny_overfits_one_sample(micro, batch):
     flow = FlowConfig(condition_dropout=0.0)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     g = torch.Generator()
-    start, losses = time.perf_counter(), []
+    losses = []
     for _ in range(300):
         g.manual_seed(0)
         loss = flow_loss(model, two, latent, flow, g).total
@@ -156,4 +157,3 @@ def test_tiny_overfits_one_sample(micro, batch):
         if losses[-1] < losses[0] / 20:
             break
     assert losses[-1] < losses[0] / 10, (losses[0], losses[-1], len(losses))
-    assert time.perf_counter() - start < 120
