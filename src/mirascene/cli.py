@@ -72,6 +72,16 @@ def positive_int(text: str) -> int:
     return value
 
 
+def shard_arg(text: str):
+    """``--shard i/n`` as a :class:`mirascene.shard.Shard`."""
+    from mirascene.shard import Shard
+
+    try:
+        return Shard.parse(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mira-scene",
@@ -80,9 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"mirascene {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    from mirascene.commands import data, demo  # the commands import the helpers above
+    from mirascene.commands import data, demo, evaluate  # they import the helpers above
 
-    for command in (demo, data):
+    for command in (demo, data, evaluate):
         command.register(sub)
     return parser
 

@@ -11,18 +11,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from mirascene.cli import add_config_arguments, config_from_args, positive_int
+from mirascene.cli import add_config_arguments, config_from_args, positive_int, shard_arg
 from mirascene.config import PRESETS, DataConfig, data_preset
 from mirascene.shard import Shard
 
 SOURCES = ("procedural", "pybullet")  # mirascene.assets.SOURCES, without importing trimesh
-
-
-def _shard(text: str) -> Shard:
-    try:
-        return Shard.parse(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def register(sub) -> None:
@@ -42,7 +35,11 @@ def register(sub) -> None:
         p.add_argument("--preset", choices=PRESETS, default="paper", help="(default: paper)")
         p.add_argument("--seed", type=int, default=0, help="generation seed (default: 0)")
         p.add_argument(
-            "--shard", type=_shard, default=Shard(), metavar="i/n", help="write views j = i mod n"
+            "--shard",
+            type=shard_arg,
+            default=Shard(),
+            metavar="i/n",
+            help="write views j = i mod n",
         )
         p.add_argument(
             "--sources", nargs="+", choices=SOURCES, default=list(SOURCES), help="asset sources"
