@@ -72,6 +72,13 @@ def positive_int(text: str) -> int:
     return value
 
 
+def positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return value
+
+
 def shard_arg(text: str):
     """``--shard i/n`` as a :class:`mirascene.shard.Shard`."""
     from mirascene.shard import Shard

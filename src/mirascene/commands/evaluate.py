@@ -25,7 +25,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from mirascene.cli import positive_int, shard_arg
+from mirascene.cli import positive_float, positive_int, shard_arg
 from mirascene.shard import Shard
 
 COLUMNS = ("cd", "fscore", "emd", "iou_3d", "icp_rot", "iou_2d", "add_s")
@@ -39,13 +39,6 @@ LABELS = {
     "iou_2d": "2D-IoU ↑",
     "add_s": "ADD-S ↓",
 }
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return value
 
 
 def register(sub) -> None:
@@ -75,7 +68,7 @@ def register(sub) -> None:
         "--emd-samples", type=positive_int, default=1024, help="points of the EMD (default: 1024)"
     )
     p.add_argument(
-        "--fscore-threshold", type=_positive_float, default=0.1, help="F-score tau (default: 0.1)"
+        "--fscore-threshold", type=positive_float, default=0.1, help="F-score tau (default: 0.1)"
     )
     p.add_argument(
         "--frame",
