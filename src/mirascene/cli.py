@@ -97,9 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"mirascene {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    from mirascene.commands import data, demo, evaluate  # they import the helpers above
+    from mirascene.commands import data, demo, evaluate, reconstruct  # they use the helpers
 
-    for command in (demo, data, evaluate):
+    for command in (demo, data, evaluate, reconstruct):
         command.register(sub)
     return parser
 

@@ -375,6 +375,36 @@ class ObjectSample:
     """Object index within the view."""
 
 
+@dataclass(frozen=True, eq=False)
+class ObjectPrediction:
+    """What the predict stage returns for one object crop."""
+
+    occupancy: np.ndarray
+    """``(N, N, N)`` bool canonical occupancy."""
+    ccm: np.ndarray
+    """``(R, R, 3)`` float32 crop-space CCM."""
+    ccm_valid: np.ndarray
+    """``(R, R)`` bool."""
+    mesh: trimesh.Trimesh | None = None
+    """A canonical mesh, when the predictor has one (oracle mode); else the mesh stage runs
+    marching cubes on ``occupancy``."""
+
+
+@dataclass(frozen=True, eq=False)
+class ReconstructedObject:
+    """One object of a reconstructed scene (stage ``assemble``)."""
+
+    index: int
+    """Mask index ``k`` (node ``object_{k:03d}``)."""
+    status: str
+    """``ok``, or the fit status / failure (``empty mask``, ``insufficient``, ...)."""
+    message: str
+    mesh: trimesh.Trimesh | None
+    """Canonical mesh (None when the object failed before meshing)."""
+    fit: SimilarityFit | None
+    correspondences: int
+
+
 __all__ = [
     "Asset",
     "Correspondences",
@@ -382,9 +412,11 @@ __all__ = [
     "FitStatus",
     "JointFit",
     "ObjectCrop",
+    "ObjectPrediction",
     "ObjectSample",
     "PinholeCamera",
     "PosedObject",
+    "ReconstructedObject",
     "ResidualStats",
     "Sim3",
     "SimilarityFit",

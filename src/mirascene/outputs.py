@@ -1,0 +1,124 @@
+"""Stage ``export``: a reconstruction written to an output folder, every file atomically.
+
+OUT/scene.glb            nodes object_NNN (canonical mesh + canonical-to-camera node matrix)
+OUT/poses.json           per object: 4x4, s, R, t, inliers, inlier ratio, status
+OUT/objects/NNN.glb      canonical meshes (Y-up, as glTF expects)
+OUT/ccm/NNN.npy, .png    full-image CCMs and their colours
+OUT/pcm.npy, depth.png   the scene point map and its depth as colours
+OUT/overlay.png          the input with the posed meshes drawn over it
+OUT/novel.png            the scene from a viewpoint turned about its centre
+OUT/report.json          stage times, per-object status and messages
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from mirascene.data.preview import ccm_to_rgb, depth_to_rgb
+from mirascene.export import write_object_glb, write_scene_glb
+from mirascene.geometry.transforms import axis_angle_to_matrix
+from mirascene.io import write_bytes_atomic, write_text_atomic
+from mirascene.pipeline import Reconstruction, SceneInput
+from mirascene.render import Background, render
+from mirascene.types import PosedObject, Sim3
+
+
+def write_reconstruction(out: str | os.PathLike, scene: SceneInput, rec: Reconstruction) -> dict:
+    """Write every output of ``rec``; returns the report (also written as ``report.json``).
+
+    Objects that failed are left out of ``scene.glb`` and the pictures, and reported.
+    """
+    out = Path(out)
+    done = [o for o in rec.objects if o.fit is not None and o.fit.ok and o.mesh is not None]
+    if done:
+        write_scene_glb(
+            out / "scene.glb",
+            [o.mesh for o in done],
+            [o.fit.transform for o in done],
+            names=[f"object_{o.index:03d}" for o in done],
+        )
+    for o in done:
+        write_object_glb(out / "objects" / f"{o.index:03d}.glb", o.mesh)
+    poses = {
+        f"object_{o.index:03d}": {"status": o.status, "message": o.message}
+        | (o.fit.to_dict() if o.fit is not None else {})
+        for o in rec.objects
+    }
+    write_text_atomic(out / "poses.json", json.dumps(poses, indent=2))
+    for k in range(len(rec.ccms)):
+        _npy(out / "ccm" / f"{k:03d}.npy", rec.ccms[k])
+        _png(out / "ccm" / f"{k:03d}.png", ccm_to_rgb(rec.ccms[k], rec.ccm_valid[k]))
+    d = scene.depth
+    _npy(out / "pcm.npy", d.pcm)
+    _png(out / "depth.png", depth_to_rgb(d.depth, d.valid))
+    posed = [PosedObject(o.mesh, o.fit.transform) for o in done]
+    _png(out / "overlay.png", _overlay(scene, posed))
+    _png(out / "novel.png", _novel(scene, posed))
+    report = {
+        "stages_s": {k: round(v, 4) for k, v in rec.timings.items()},
+        "objects": [
+            {
+                "index": o.index,
+                "status": o.status,
+                "message": o.message,
+                "correspondences": o.correspondences,
+            }
+            for o in rec.objects
+        ],
+        "depth_source": d.source,
+    }
+    write_text_atomic(out / "report.json", json.dumps(report, indent=2))
+    return report
+
+
+def _overlay(scene: SceneInput, posed: list) -> np.ndarray:
+    """The posed meshes rendered from the input camera, blended over the image."""
+    img = np.asarray(scene.image, dtype=np.float32) / 255.0
+    if not posed:
+        return scene.image
+    res = render(posed, scene.depth.camera, background=Background.plain((0, 0, 0)), amodal=False)
+    hit = (res.instance >= 0)[..., None]
+    return _u8(np.where(hit, 0.35 * img + 0.65 * res.rgb, img))
+
+
+def _novel(scene: SceneInput, posed: list, degrees: float = 35.0) -> np.ndarray:
+    """The scene turned by ``degrees`` about the vertical axis through its centre."""
+    if not posed:
+        return np.full_like(scene.image, 255)
+    centre = np.mean([p.pose.translation for p in posed], axis=0)
+    turn = axis_angle_to_matrix(np.array([0.0, np.deg2rad(degrees), 0.0]))
+    move = Sim3(1.0, turn, centre - turn @ centre)  # rotate about the centre, camera frame
+    objs = [
+        PosedObject(
+            p.mesh, Sim3(p.pose.scale, turn @ p.pose.rotation, move.apply(p.pose.translation))
+        )
+        for p in posed
+    ]
+    sky = Background.gradient((1.0, 1.0, 1.0), (0.8, 0.8, 0.85))
+    res = render(objs, scene.depth.camera, background=sky, amodal=False)
+    return _u8(res.rgb)
+
+
+def _u8(x: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(np.asarray(x) * 255.0), 0, 255).astype(np.uint8)
+
+
+def _png(path: Path, rgb: np.ndarray) -> None:
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(rgb, dtype=np.uint8)).save(buf, format="PNG")
+    write_bytes_atomic(path, buf.getvalue())
+
+
+def _npy(path: Path, arr: np.ndarray) -> None:
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(arr), allow_pickle=False)
+    write_bytes_atomic(path, buf.getvalue())
+
+
+__all__ = ["write_reconstruction"]
