@@ -7,6 +7,9 @@ the field's docstring (see :func:`mirascene.config.field_docs`).
     mira-scene data objects    object-level training views       (mirascene.commands.data)
     mira-scene data scenes     scene-level views and case folders
     mira-scene data preview    a contact sheet of a data directory
+    mira-scene evaluate        the paper's metrics of predicted scenes against case folders
+    mira-scene reconstruct     image + masks + depth -> posed scene (oracle mode for now)
+    mira-scene train           the VAE, pre-training and fine-tuning (torchrun for several)
 
 Each command lives in ``mirascene.commands.<name>`` with ``register(subparsers)`` and ``run``.
 """
@@ -97,9 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"mirascene {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    from mirascene.commands import data, demo, evaluate, reconstruct  # they use the helpers
+    from mirascene.commands import data, demo, evaluate, reconstruct, train  # use the helpers
 
-    for command in (demo, data, evaluate, reconstruct):
+    for command in (demo, data, evaluate, reconstruct, train):
         command.register(sub)
     return parser
 
