@@ -67,16 +67,6 @@ def perturb(model: torch.nn.Module, seed: int = 0, std: float = 0.05) -> torch.n
     return model
 
 
-@pytest.fixture(autouse=True)
-def single_thread():
-    """One intra-op thread: these tensors are small, and on a shared two-core machine a busy
-    second core makes every OpenMP barrier (slow_conv3d above all) many times slower."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture
 def micro():
     return micro_config

@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-import torch
 
 from mirascene.model import ModelConfig, tiny
 from mirascene.train import train_preset
@@ -64,15 +63,6 @@ def make_data(out, count: int = 4, seed: int = 0, preset: str = "micro") -> str:
 @pytest.fixture(scope="session")
 def data_dir(tmp_path_factory) -> str:
     return make_data(tmp_path_factory.mktemp("data") / "objects")
-
-
-@pytest.fixture(autouse=True)
-def single_thread():
-    """One intra-op thread: small tensors on a shared two-core machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 @pytest.fixture

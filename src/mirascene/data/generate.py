@@ -23,7 +23,14 @@ from mirascene.assets import AssetLibrary
 from mirascene.config import DataConfig
 from mirascene.data.cases import CaseData, write_case
 from mirascene.data.shards import read_manifest, write_index, write_manifest, write_sample
-from mirascene.data.views import View, object_samples, object_view, scene_view
+from mirascene.data.views import (
+    View,
+    image_uint8,
+    object_samples,
+    object_view,
+    scene_view,
+    zero_filled_pcm,
+)
 from mirascene.export import SceneObject
 from mirascene.geometry.voxels import voxelize
 from mirascene.shard import Shard
@@ -94,7 +101,6 @@ def make_view(kind: Kind, j: int, library: AssetLibrary, cfg: DataConfig, seed: 
 def view_case(view: View) -> CaseData:
     """A scene view as a benchmark case folder (DESIGN.md layout), ground truth included."""
     res = view.result
-    image = np.clip(np.rint(res.rgb * 255.0), 0, 255).astype(np.uint8)
     valid = res.depth > 0
     c2w = np.linalg.inv(view.world_to_camera.matrix)
     objects = [
@@ -102,10 +108,10 @@ def view_case(view: View) -> CaseData:
         for k, (a, p) in enumerate(zip(view.assets, view.poses))
     ]
     return CaseData(
-        image=image,
-        masks=res.instance[None] == np.arange(len(view.assets))[:, None, None],
+        image=image_uint8(res),
+        masks=res.masks,
         depth=res.depth.astype(np.float32),
-        pcm=np.where(valid[..., None], np.nan_to_num(res.pcm), 0.0).astype(np.float32),
+        pcm=zero_filled_pcm(res),
         valid=valid,
         camera=view.camera,
         objects=objects,

@@ -15,7 +15,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import trimesh
 
 from mirascene.config import DataConfig
 from mirascene.data.layout import (
@@ -27,7 +26,7 @@ from mirascene.data.layout import (
     place_on_ground,
 )
 from mirascene.geometry.crop import crop_box_from_mask, crop_image
-from mirascene.render import Background, RenderResult, render
+from mirascene.render import Background, RenderResult, ground_plane, render
 from mirascene.types import Asset, ObjectSample, PinholeCamera, PosedObject, Sim3
 
 Occupancy = Callable[[Asset], np.ndarray]
@@ -90,14 +89,16 @@ def scene_view(assets: list[Asset], rng: np.random.Generator, cfg: DataConfig, n
         dist,
     )
     w2c = look_at(eye, centre)
-    floor = PosedObject(_floor(centre, 20 * radius + dist), w2c, _floor_colour(rng))
+    floor_mesh = ground_plane(size=20 * radius + dist)
+    floor_mesh.apply_translation([centre[0], centre[1], 0.0])  # under the group, on z = 0
+    floor = PosedObject(floor_mesh, w2c, _floor_colour(rng))
     background = Background.random(rng)
     keep = list(range(len(assets)))
     while True:  # ends: each round drops an object, and an empty view has nothing to drop
         poses = [compose(w2c, placements[k].pose) for k in keep]
         objects = [PosedObject(assets[k].mesh, p) for k, p in zip(keep, poses)]
         result = render(objects, camera, environment=[floor], background=background)
-        visible = (result.instance[None] == np.arange(len(keep))[:, None, None]).sum((1, 2))
+        visible = result.masks.sum((1, 2))
         small = visible < cfg.min_visible_pixels
         if not small.any():
             break
@@ -108,9 +109,7 @@ def scene_view(assets: list[Asset], rng: np.random.Generator, cfg: DataConfig, n
 def object_samples(view: View, cfg: DataConfig, occupancy: Occupancy) -> list[ObjectSample]:
     """Every object of ``view`` with at least one visible pixel, as training samples."""
     res, cam = view.result, view.camera
-    image = np.clip(np.rint(res.rgb * 255.0), 0, 255).astype(np.uint8)
-    depth_ok = res.depth > 0
-    pcm = np.where(depth_ok[..., None], np.nan_to_num(res.pcm), 0.0).astype(np.float32)
+    image, pcm = image_uint8(res), zero_filled_pcm(res)
     out = []
     for k, (asset, pose) in enumerate(zip(view.assets, view.poses)):
         mask = res.instance == k
@@ -142,17 +141,26 @@ def object_samples(view: View, cfg: DataConfig, occupancy: Occupancy) -> list[Ob
     return out
 
 
-def _floor(centre: np.ndarray, size: float) -> trimesh.Trimesh:
-    """A square on z = 0 centred under ``centre``, facing +Z (world frame)."""
-    cx, cy, h = float(centre[0]), float(centre[1]), size / 2
-    v = np.array(
-        [[cx - h, cy - h, 0], [cx + h, cy - h, 0], [cx + h, cy + h, 0], [cx - h, cy + h, 0]]
-    )
-    return trimesh.Trimesh(vertices=v, faces=[[0, 1, 2], [0, 2, 3]], process=False)
+def image_uint8(res: RenderResult) -> np.ndarray:
+    """``(H, W, 3)`` uint8 of a render's RGB (rounded)."""
+    return np.clip(np.rint(res.rgb * 255.0), 0, 255).astype(np.uint8)
+
+
+def zero_filled_pcm(res: RenderResult) -> np.ndarray:
+    """``(H, W, 3)`` float32 point map of a render, 0 where no surface was hit."""
+    return np.where((res.depth > 0)[..., None], np.nan_to_num(res.pcm), 0.0).astype(np.float32)
 
 
 def _floor_colour(rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(0.35, 0.85) * np.array([1.0, rng.uniform(0.85, 1.0), rng.uniform(0.7, 1.0)])
 
 
-__all__ = ["Occupancy", "View", "object_samples", "object_view", "scene_view"]
+__all__ = [
+    "Occupancy",
+    "View",
+    "image_uint8",
+    "object_samples",
+    "object_view",
+    "scene_view",
+    "zero_filled_pcm",
+]
