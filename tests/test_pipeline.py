@@ -102,7 +102,10 @@ def test_one_empty_mask_fails_alone(cases):
     masks = case.masks.copy()
     masks[1] = False
     pred = OraclePredictor(
-        [o.mesh for o in case.objects], [o.pose for o in case.objects], depth, masks, 16
+        [o.mesh for o in case.objects],
+        [o.pose for o in case.objects],
+        depth,
+        occupancy_resolution=16,
     )
     rec = Reconstructor(pred, ReconstructionConfig(ccm_resolution=32))(
         SceneInput(case.image, masks, depth)
@@ -116,8 +119,8 @@ def test_bad_input_is_reported(cases, tmp_path, capsys):
     case, depth = read_case(case_dir), load_case_depth(case_dir)
     with pytest.raises(ValueError, match="masks are"):
         SceneInput(case.image, case.masks[:, :-1], depth)
-    assert main(["reconstruct", str(case_dir), "--out", str(tmp_path / "x")]) == 1
-    assert "--oracle" in capsys.readouterr().err
+    assert main(["reconstruct", "--image", "x.png", "--out", str(tmp_path / "x")]) == 1
+    assert "--masks" in capsys.readouterr().err
     broken = tmp_path / "broken"
     import shutil
 

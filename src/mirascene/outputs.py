@@ -7,7 +7,9 @@ OUT/ccm/NNN.npy, .png    full-image CCMs and their colours
 OUT/pcm.npy, depth.png   the scene point map and its depth as colours
 OUT/overlay.png          the input with the posed meshes drawn over it
 OUT/novel.png            the scene from a viewpoint turned about its centre
-OUT/report.json          stage times, per-object status and messages
+OUT/report.json          stage times, which objects each stage computed or loaded, statuses
+OUT/stages/              the cached stage results (written by the Reconstructor, see
+                         mirascene.stages), when it was given ``cache_dir=OUT/stages``
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ def write_reconstruction(out: str | os.PathLike, scene: SceneInput, rec: Reconst
     _png(out / "novel.png", _novel(scene, posed))
     report = {
         "stages_s": {k: round(v, 4) for k, v in rec.timings.items()},
+        "stages": {
+            stage: r | {"seconds": round(r["seconds"], 4)} for stage, r in rec.stages.items()
+        },
         "objects": [
             {
                 "index": o.index,

@@ -8,12 +8,16 @@ Prediction is a pluggable :class:`Predictor`. :class:`OraclePredictor` reads the
 occupancy off a case's ground truth (the CCM is ``T_k^-1 P(u)`` on the object's mask), so that
 every other stage runs before a trained checkpoint exists. An object that fails (an empty mask,
 too few correspondences) gets a failure status; the rest of the scene goes on.
+
+With a ``cache_dir`` every per-object stage result is kept there under a key of its inputs
+(:mod:`mirascene.stages`): a rerun loads what is done, a changed mask reruns only that object's
+stages, and ``force`` reruns the stages named and every stage after them.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Sequence
+import os
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -31,6 +35,7 @@ from mirascene.geometry import (
 )
 from mirascene.geometry.meshing import occupancy_to_mesh, project_vertex_colors
 from mirascene.geometry.voxels import voxelize
+from mirascene.stages import StageCache, digest, plain_mesh, stage_keys
 from mirascene.types import ObjectCrop, ObjectPrediction, ReconstructedObject, Sim3
 
 Solver = Literal["independent", "joint"]
@@ -81,20 +86,29 @@ class Reconstruction:
     """``(K, H, W)`` bool."""
     timings: dict
     """Seconds per stage."""
+    stages: dict = field(default_factory=dict)
+    """Per stage: ``{"seconds", "computed": [k, ...], "cached": [k, ...]}`` (object indices)."""
 
 
 class Predictor(Protocol):
-    """The ``predict`` stage: one object crop (and its index) to its prediction."""
+    """The ``predict`` stage: object ``index`` of ``scene``, cropped as ``crop``, to its
+    prediction."""
 
-    def __call__(self, crop: ObjectCrop, index: int) -> ObjectPrediction: ...
+    def __call__(self, scene: SceneInput, crop: ObjectCrop, index: int) -> ObjectPrediction: ...
+
+    def fingerprint(self) -> str:
+        """A string that changes whenever the predictions could change (weights hash, settings,
+        seed); it goes into the keys of the cached stages."""
+        ...
 
 
 class OraclePredictor:
     """Ground-truth predictions of a scene with known poses and meshes (oracle mode).
 
-    The full-image CCM of object ``k`` is ``T_k^-1 P(u)`` on its mask; it is cropped like a
-    model's output (nearest), and the occupancy is the voxelised GT mesh (with ``exact_mesh``
-    the GT mesh is passed on too, so scores measure the layout stages alone).
+    The full-image CCM of object ``k`` is ``T_k^-1 P(u)`` on its mask (the scene's), with
+    ``P`` the point map of the GT ``depth``; it is cropped like a model's output (nearest), and
+    the occupancy is the voxelised GT mesh (with ``exact_mesh`` the GT mesh is passed on too,
+    so scores measure the layout stages alone).
     """
 
     def __init__(
@@ -102,16 +116,25 @@ class OraclePredictor:
         meshes: Sequence,
         poses: Sequence[Sim3],
         depth: DepthMap,
-        masks: np.ndarray,
+        *,
         occupancy_resolution: int = 64,
         exact_mesh: bool = True,
     ) -> None:
-        self.meshes, self.poses = list(meshes), list(poses)
-        self.depth, self.masks = depth, np.asarray(masks, bool)
+        self.meshes, self.poses, self.depth = list(meshes), list(poses), depth
         self.resolution, self.exact_mesh = occupancy_resolution, exact_mesh
 
-    def __call__(self, crop: ObjectCrop, index: int) -> ObjectPrediction:
-        mask = self.masks[index] & self.depth.valid
+    def fingerprint(self) -> str:
+        d = self.depth
+        return "oracle:" + digest(
+            [p.matrix for p in self.poses],
+            [(np.asarray(m.vertices), np.asarray(m.faces)) for m in self.meshes],
+            (np.asarray(d.depth), np.asarray(d.valid, bool), d.camera.intrinsics),
+            self.resolution,
+            self.exact_mesh,
+        )
+
+    def __call__(self, scene: SceneInput, crop: ObjectCrop, index: int) -> ObjectPrediction:
+        mask = np.asarray(scene.masks[index], bool) & self.depth.valid
         ccm = np.zeros((*mask.shape, 3), np.float32)
         ccm[mask] = self.poses[index].inverse().apply(self.depth.pcm[mask])
         return ObjectPrediction(
@@ -123,74 +146,68 @@ class OraclePredictor:
 
 
 class Reconstructor:
-    """``Reconstructor(predictor, config)(scene) -> Reconstruction``."""
+    """``Reconstructor(predictor, config, cache_dir, force)(scene) -> Reconstruction``."""
 
-    def __init__(self, predictor: Predictor, config: ReconstructionConfig | None = None) -> None:
+    def __init__(
+        self,
+        predictor: Predictor,
+        config: ReconstructionConfig | None = None,
+        cache_dir: str | os.PathLike | None = None,
+        force: Iterable[str] = (),
+    ) -> None:
         self.predictor = predictor
         self.config = config or ReconstructionConfig()
+        self.cache_dir, self.force = cache_dir, tuple(force)
 
     def __call__(self, scene: SceneInput) -> Reconstruction:
-        t = _Clock()
-        crops = t("crop", self._crop, scene)
-        preds = t("predict", self._predict, crops)
-        ccms, valid = t("paste", self._paste, preds, crops, scene)
-        pairs = t("correspond", self._correspond, ccms, valid, scene)
-        fits = t("align", self._align, pairs)
-        meshes = t("mesh", lambda: [_mesh(p, f, scene) for p, f in zip(preds, fits)])
+        keys = stage_keys(scene, self.config, self.predictor.fingerprint())
+        run = StageCache(self.cache_dir, keys, self.force)
+        crops = run("crop", _each(lambda k: self._crop(scene, k)))
+        preds = run("predict", _each(lambda k: self._predict(scene, crops, k)))
+        pasted = run("paste", _each(lambda k: _paste(preds[k], crops[k], scene, k)))
+        pairs = run("correspond", lambda ks: self._correspond(pasted, scene, ks))
+        fits = run("align", lambda ks: self._align(pairs, ks))
+        meshes = run("mesh", _each(lambda k: _mesh(preds[k], fits[k], scene)))
         objects = tuple(map(_assemble, range(len(crops)), crops, fits, meshes, pairs))
-        return Reconstruction(objects, ccms, valid, t.seconds)
+        ccms, valid = _stack(pasted, scene.image.shape[:2])
+        timings = {stage: r["seconds"] for stage, r in run.report.items()}
+        return Reconstruction(objects, ccms, valid, timings, run.report)
 
-    def _crop(self, scene: SceneInput) -> list:
+    def _crop(self, scene: SceneInput, k: int):
         cfg = self.config
-        return [
-            _try(crop_object, scene.image, m, cfg.ccm_resolution, cfg.box_factor)
-            for m in scene.masks
-        ]
+        return _try(crop_object, scene.image, scene.masks[k], cfg.ccm_resolution, cfg.box_factor)
 
-    def _predict(self, crops: list) -> list:
-        return [
-            None if isinstance(c, Exception) else self.predictor(c, i) for i, c in enumerate(crops)
-        ]
+    def _predict(self, scene: SceneInput, crops: list, k: int) -> ObjectPrediction | None:
+        return None if isinstance(crops[k], Exception) else self.predictor(scene, crops[k], k)
 
-    def _paste(self, preds, crops, scene: SceneInput) -> tuple[np.ndarray, np.ndarray]:
-        h, w = scene.image.shape[:2]
-        out = [_paste(p, c, m, (h, w)) for p, c, m in zip(preds, crops, scene.masks)]
-        if not out:
-            return np.zeros((0, h, w, 3), np.float32), np.zeros((0, h, w), bool)
-        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
-
-    def _correspond(self, ccms, valid, scene: SceneInput) -> list:
-        d = scene.depth
+    def _correspond(self, pasted: list, scene: SceneInput, ks: list[int]) -> list:
+        d, masks = scene.depth, np.asarray(scene.masks)
+        ccms, valid = _stack([pasted[k] for k in ks], masks.shape[1:])
         return extract_scene_correspondences(
-            ccms, d.pcm, scene.masks, valid, d.valid, self.config.correspondence
+            ccms, d.pcm, masks[ks], valid, d.valid, self.config.correspondence
         )
 
-    def _align(self, pairs) -> list:
+    def _align(self, pairs: list, ks: list[int]) -> list:
         cfg = self.config
-        fits = [
-            estimate_similarity(p.canonical, p.camera, "ransac", config=cfg.align) for p in pairs
-        ]
-        if cfg.solver == "joint" and sum(f.ok for f in fits) >= 2:
-            fits = list(
-                estimate_joint_similarity(
-                    [p.canonical for p in pairs],
-                    [p.camera for p in pairs],
-                    initial=fits,
-                    config=cfg.align,
-                ).fits
+        joint = cfg.solver == "joint"  # couples the objects: refit them all
+        fits = {
+            k: estimate_similarity(pairs[k].canonical, pairs[k].camera, "ransac", config=cfg.align)
+            for k in (range(len(pairs)) if joint else ks)
+        }
+        if joint and sum(f.ok for f in fits.values()) >= 2:
+            joint_fit = estimate_joint_similarity(
+                [p.canonical for p in pairs],
+                [p.camera for p in pairs],
+                initial=[fits[k] for k in range(len(pairs))],
+                config=cfg.align,
             )
-        return fits
+            fits = dict(enumerate(joint_fit.fits))
+        return [fits[k] for k in ks]
 
 
-class _Clock:
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-
-    def __call__(self, stage: str, fn, *args):
-        t0 = time.perf_counter()
-        out = fn(*args)
-        self.seconds[stage] = time.perf_counter() - t0
-        return out
+def _each(fn):
+    """A stage computed object by object: ``fn(k)`` for each index ``k`` asked for."""
+    return lambda ks: [fn(k) for k in ks]
 
 
 def _try(fn, *args):
@@ -200,23 +217,31 @@ def _try(fn, *args):
         return err
 
 
-def _paste(pred, crop, mask, hw) -> tuple[np.ndarray, np.ndarray]:
+def _paste(pred, crop, scene: SceneInput, k: int) -> tuple[np.ndarray, np.ndarray]:
+    hw = scene.image.shape[:2]
     if pred is None:
         return np.zeros((*hw, 3), np.float32), np.zeros(hw, bool)
-    out = paste_crop(pred.ccm, crop.box, mask=mask, valid=pred.ccm_valid)
+    out = paste_crop(pred.ccm, crop.box, mask=scene.masks[k], valid=pred.ccm_valid)
     return out.values.astype(np.float32), out.valid
 
 
+def _stack(pasted: list, hw) -> tuple[np.ndarray, np.ndarray]:
+    if not pasted:
+        return np.zeros((0, *hw, 3), np.float32), np.zeros((0, *hw), bool)
+    return np.stack([p[0] for p in pasted]), np.stack([p[1] for p in pasted])
+
+
 def _mesh(pred, fit, scene: SceneInput):
+    """The canonical mesh, coloured from the image where posed; a plain mesh of arrays, so a
+    cached one is the same as a computed one."""
     if pred is None:
         return None
     mesh = pred.mesh if pred.mesh is not None else occupancy_to_mesh(pred.occupancy)
+    colors = mesh.visual.vertex_colors if mesh.visual.kind == "vertex" else None
     if len(mesh.faces) and fit is not None and fit.ok:
-        colors = project_vertex_colors(
-            mesh, fit.transform, scene.depth.camera, scene.image, scene.depth.depth, None
-        )
-        mesh.visual.vertex_colors = colors.colors
-    return mesh
+        d = scene.depth
+        colors = project_vertex_colors(mesh, fit.transform, d.camera, scene.image, d.depth).colors
+    return plain_mesh(mesh.vertices, mesh.faces, colors)
 
 
 def _assemble(index, crop, fit, mesh, pairs) -> ReconstructedObject:
