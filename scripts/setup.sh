@@ -50,4 +50,8 @@ pip=(.venv/bin/python -m pip install --quiet --disable-pip-version-check)
 spec="."
 if [ ${#extras[@]} -gt 0 ]; then spec=".[$(IFS=,; echo "${extras[*]}")]"; fi
 "${pip[@]}" -e "$spec"
+# MoGe for monocular depth (mirascene.depth.moge), every mode: dlr-moge repackages microsoft/MoGe
+# and dlr-utils3d its geometry helpers; --no-deps since their requirements (gradio, opencv,
+# torchvision, matplotlib, moderngl) are not needed for inference (see pyproject.toml).
+"${pip[@]}" --no-deps dlr-moge==2.0.0 dlr-utils3d==1.3
 echo "scripts/setup.sh: ready (.venv, extras: ${extras[*]:-none})"
