@@ -115,3 +115,23 @@ def test_pybullet_get_is_cached_and_copied():
     assert lib.sample().name == "pybullet/duck"
     assert lib.sample().mesh is lib.sample().mesh  # sampling shares the cached mesh
     assert lib.get("pybullet/duck").mesh is not b.mesh  # get() hands out copies
+
+
+@needs_pybullet
+def test_unreadable_asset_is_skipped_and_draws_stay_seeded():
+    lib = AssetLibrary(sources=["pybullet"], families=["random_urdf"], seed=5)
+    first = lib.sample(np.random.default_rng(3)).name
+    broken = AssetLibrary(sources=["pybullet"], families=["random_urdf"], seed=5)
+    real_load = broken._load
+
+    def load(ref):
+        if ref.name == first:
+            raise ValueError(f"{ref.name}: no triangles read")
+        return real_load(ref)
+
+    broken._load = load
+    with pytest.warns(UserWarning, match="skipping asset"):
+        got = broken.sample(np.random.default_rng(3))
+    assert got.name != first and first in broken.unreadable
+    # the same generator state gives the same replacement again, without a second load try
+    assert broken.sample(np.random.default_rng(3)).name == got.name

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 from collections.abc import Iterable
 
 import numpy as np
@@ -110,6 +111,8 @@ class AssetLibrary:
         self._refs = {r.name: r for by in keep.values() for r in by.get("pybullet") or ()}
         self._load = functools.lru_cache(maxsize=cache_size)(self._load_uncached)
         self._rng = np.random.default_rng(seed)
+        self.unreadable: dict[str, str] = {}
+        """Assets skipped by :meth:`sample` because their file could not be read, and why."""
 
     @property
     def pybullet_refs(self) -> tuple[AssetRef, ...]:
@@ -132,19 +135,30 @@ class AssetLibrary:
 
     def sample(self, rng: np.random.Generator | None = None) -> Asset:
         """One asset: a family uniformly, a source of it uniformly, then an asset uniformly.
+        A mesh file that cannot be read is skipped (recorded in :attr:`unreadable`, with a
+        warning) and the draw goes on from the same generator, so the sequence stays seeded.
 
         Args:
             rng: the generator to draw from; None uses the library's own (seeded by ``seed``).
         """
         g = self._rng if rng is None else rng
-        family = self.families[int(g.integers(len(self.families)))]
-        by_source = self._members[family]
-        source = sorted(by_source)[int(g.integers(len(by_source)))]
-        if source == "procedural":
-            seed = int(g.integers(PROCEDURAL_SEEDS))
-            return procedural.make_procedural(family, seed, margin=self.margin)
-        refs = by_source[source]
-        return self._pybullet(refs[int(g.integers(len(refs)))])
+        for _ in range(1000):
+            family = self.families[int(g.integers(len(self.families)))]
+            by_source = self._members[family]
+            source = sorted(by_source)[int(g.integers(len(by_source)))]
+            if source == "procedural":
+                seed = int(g.integers(PROCEDURAL_SEEDS))
+                return procedural.make_procedural(family, seed, margin=self.margin)
+            refs = by_source[source]
+            ref = refs[int(g.integers(len(refs)))]
+            if ref.name in self.unreadable:
+                continue
+            try:
+                return self._pybullet(ref)
+            except ValueError as err:  # e.g. one of pybullet_data's empty random_urdf meshes
+                self.unreadable[ref.name] = str(err)
+                warnings.warn(f"skipping asset {ref.name}: {err}", stacklevel=2)
+        raise ValueError("no readable asset found in 1000 draws")
 
     def get(self, name: str) -> Asset:
         """The asset called ``name`` (``procedural/<family>/<seed>`` or a pybullet name).
