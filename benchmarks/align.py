@@ -38,8 +38,7 @@ common.pin_threads(ARGS.threads)
 
 import numpy as np
 
-from mirascene.config import AlignConfig
-from mirascene.demo import (
+from mirascene.alignment_demo import (
     COLUMNS,
     default_solvers,
     format_table,
@@ -47,6 +46,7 @@ from mirascene.demo import (
     single_object_trials,
     summarize,
 )
+from mirascene.config import AlignConfig
 from mirascene.geometry import adaptive_threshold, residuals
 from mirascene.types import Sim3
 

@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-from mirascene.demo import box_corners
+from mirascene.alignment_demo import box_corners
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import estimate_similarity, extract_scene_correspondences
 from mirascene.synthetic import synthesize_scene

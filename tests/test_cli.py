@@ -21,21 +21,21 @@ def test_help_runs_as_a_console_command():
 
 
 def test_every_config_field_is_an_option_with_its_docstring():
-    text = build_parser()._subparsers._group_actions[0].choices["demo"].format_help()
+    text = build_parser()._subparsers._group_actions[0].choices["align-demo"].format_help()
     for name, doc in field_docs(AlignConfig).items():
         assert "--" + name.replace("_", "-") in text
         assert doc, f"AlignConfig.{name} has no docstring"
 
 
 def test_options_override_the_preset():
-    args = build_parser().parse_args(["demo", "--alpha", "0.05", "--max-iterations", "77"])
+    args = build_parser().parse_args(["align-demo", "--alpha", "0.05", "--max-iterations", "77"])
     cfg = config_from_args(AlignConfig(), args)
     assert cfg.alpha == 0.05 and cfg.max_iterations == 77 and cfg.sample_size == 6
 
 
 def test_demo_prints_tables_and_writes_json(tmp_path, capsys):
     out = tmp_path / "demo.json"
-    assert main(["demo", "--trials", "2", "--points", "400", "--json", str(out)]) == 0
+    assert main(["align-demo", "--trials", "2", "--points", "400", "--json", str(out)]) == 0
     text = capsys.readouterr().out
     for method in ("umeyama", "ransac", "irls", "joint shared-up (incl. RANSAC init)"):
         assert method in text
@@ -48,9 +48,9 @@ def test_demo_prints_tables_and_writes_json(tmp_path, capsys):
 @pytest.mark.parametrize(
     "bad",
     [
-        ["demo", "--outliers", "1.5"],
-        ["demo", "--noise", "loud"],
-        ["demo", "--trials", "0"],
+        ["align-demo", "--outliers", "1.5"],
+        ["align-demo", "--noise", "loud"],
+        ["align-demo", "--trials", "0"],
         ["nonsense"],
     ],
 )

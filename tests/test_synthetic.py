@@ -4,7 +4,7 @@ end-to-end pass of a scene through correspondences and alignment."""
 import numpy as np
 import pytest
 
-from mirascene.demo import box_corners
+from mirascene.alignment_demo import box_corners
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import (
     estimate_joint_similarity,

@@ -3,12 +3,13 @@
 Subcommands are built from the config dataclasses: every field becomes an option whose help is
 the field's docstring (see :func:`mirascene.config.field_docs`).
 
-    mira-scene demo            the embedded demo (robust alignment until the pipeline lands)
+    mira-scene demo            the embedded end-to-end demo (render, reconstruct, evaluate)
+    mira-scene align-demo      robust Sim(3) alignment on synthetic correspondences
     mira-scene data objects    object-level training views       (mirascene.commands.data)
     mira-scene data scenes     scene-level views and case folders
     mira-scene data preview    a contact sheet of a data directory
     mira-scene evaluate        the paper's metrics of predicted scenes against case folders
-    mira-scene reconstruct     image + masks + depth -> posed scene (oracle mode for now)
+    mira-scene reconstruct     image + masks + depth -> posed scene
     mira-scene train           the VAE, pre-training and fine-tuning (torchrun for several)
 
 Each command lives in ``mirascene.commands.<name>`` with ``register(subparsers)`` and ``run``.
@@ -100,9 +101,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"mirascene {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    from mirascene.commands import data, demo, evaluate, reconstruct, train  # use the helpers
+    from mirascene.commands import (  # they use the helpers above
+        align_demo,
+        data,
+        demo,
+        evaluate,
+        reconstruct,
+        train,
+    )
 
-    for command in (demo, data, evaluate, reconstruct, train):
+    for command in (demo, align_demo, data, evaluate, reconstruct, train):
         command.register(sub)
     return parser
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from mirascene.alignment_demo import box_corners
 from mirascene.config import AlignConfig
-from mirascene.demo import box_corners
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import estimate_similarity, ransac_iterations, umeyama
 from mirascene.geometry.align import _count_inliers, _score_coefficients, _score_features

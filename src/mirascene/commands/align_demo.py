@@ -1,5 +1,5 @@
-"""``mira-scene demo``: the embedded demo (the robust alignment demo until the end-to-end
-pipeline lands)."""
+"""``mira-scene align-demo``: robust Sim(3) alignment on synthetic correspondences (the
+solvers of ``mirascene.geometry.align`` against each other, with paper-like noise)."""
 
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ def noise_level(text: str) -> str | float:
 
 def register(sub) -> None:
     demo = sub.add_parser(
-        "demo",
-        help="run the embedded demo (now: robust Sim(3) alignment on synthetic correspondences)",
+        "align-demo",
+        help="robust Sim(3) alignment on synthetic correspondences, every solver",
         description="Synthesise objects, random poses and paper-like noisy correspondences "
         "with gross outliers; recover each pose with every solver; print errors and times.",
     )
@@ -68,12 +68,12 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mirascene.demo import format_table, run_alignment_demo
+    from mirascene.alignment_demo import format_table, run_alignment_demo
 
     cfg = config_from_args(align_preset(args.preset), args)
     noise = "paper-like long-tailed" if args.noise == "paper" else f"Gaussian sigma {args.noise}"
     print(
-        f"mira-scene demo: robust Sim(3) alignment, {args.trials} objects x {args.points} "
+        f"mira-scene align-demo: robust Sim(3) alignment, {args.trials} objects x {args.points} "
         f"correspondences, {noise} noise, {args.outliers:.0%} gross outliers, seed {args.data_seed}"
     )
     summary = run_alignment_demo(

@@ -1,0 +1,69 @@
+"""Copy a finished fine-tune run into a shippable checkpoint folder, with its training record.
+
+    python scripts/ship_checkpoint.py WORK DEST
+
+WORK is the folder of ``scripts/train_tiny.sh`` (``objects/``, ``scenes/``, ``vae/``,
+``pretrain/``, ``finetune/``); DEST gets ``config.json``, ``model.safetensors``, ``vae/`` (no
+optimizer state) and ``training.json``: the data seeds and counts, the held-out families, each
+stage's steps, wall time and last validation, all read from the run folders themselves.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from mirascene.train.metrics import read_metrics
+
+
+def stage_record(run: Path) -> dict:
+    cfg = json.loads((run / "config.json").read_text())["train"]
+    rows = read_metrics(run)
+    val = [r for r in rows if any(k.startswith("val/") for k in r)]
+    train_rows = [r for r in rows if "loss" in r]
+    return {
+        "steps": cfg["steps"],
+        "batch_size": cfg["batch_size"],
+        "lr": [cfg["lr"], cfg["final_lr"]],
+        "seed": cfg["seed"],
+        "final_loss": train_rows[-1]["loss"] if train_rows else None,
+        "validation": val,
+        "median_samples_per_s": float(np.median([r["samples_per_s"] for r in train_rows[1:]])),
+    }
+
+
+def data_record(root: Path) -> dict:
+    d = json.loads((root / "dataset.json").read_text())
+    return {k: d.get(k) for k in ("kind", "preset", "seed", "count", "families")}
+
+
+def main(work: Path, dest: Path) -> None:
+    finetune = work / "finetune"
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ("config.json", "model.safetensors"):
+        shutil.copy2(finetune / name, dest / name)
+    shutil.copytree(finetune / "vae", dest / "vae", dirs_exist_ok=True)
+    data = {k: data_record(work / k) for k in ("objects", "scenes", "val-objects", "val-scenes")}
+    all_families = set(data["val-objects"]["families"])
+    held_out = sorted(all_families - set(data["objects"]["families"]))
+    record = {
+        "trained_by": "scripts/train_tiny.sh (see MODEL_CARD.md)",
+        "held_out_families": held_out,
+        "data": data,
+        "validation_seeds": {k: data[f"val-{k}"]["seed"] for k in ("objects", "scenes")},
+        "validation_counts": {k: data[f"val-{k}"]["count"] for k in ("objects", "scenes")},
+        "stages": {s: stage_record(work / s) for s in ("vae", "pretrain", "finetune")},
+    }
+    (dest / "training.json").write_text(json.dumps(record, indent=1) + "\n")
+    size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
+    print(f"wrote {dest} ({size / 1e6:.1f} MB); held out: {', '.join(held_out)}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    main(Path(sys.argv[1]), Path(sys.argv[2]))
