@@ -1,9 +1,9 @@
 """The user's input files: an RGB image and one binary mask per object.
 
-Bad input raises an error naming the file: ``FileNotFoundError`` for a missing file,
-``ValueError`` for a corrupted or unreadable image, a mask that is not binary or whose size
-differs from the image's. An empty mask is no error here: that object fails in the pipeline and
-the rest of the scene goes on.
+Bad input raises a ``ValueError`` naming the file: a missing file, a corrupted or unreadable
+image, a mask that is not binary or whose size differs from the image's. Case folders
+(:mod:`mirascene.data.cases`) are read with the same functions. An empty mask is no error
+here: that object fails in the pipeline and the rest of the scene goes on.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def read_masks(paths: Sequence[str | os.PathLike], size: tuple[int, int]) -> np.
 def _open(path: str | os.PathLike) -> Image.Image:
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
+        raise ValueError(f"{path}: missing (no such file)")
     try:
         img = Image.open(path)
         img.load()

@@ -133,7 +133,9 @@ BAD_INPUTS = {
         r"mask_001\.png: mask is 34 x 24, image is 32 x 24",
     ),
     "non-binary mask": (
-        lambda d: _save_png(d / "input/mask_000.png", np.full((H, W), 128, np.uint8)),
+        lambda d: _save_png(
+            d / "input/mask_000.png", np.arange(H * W, dtype=np.uint8).reshape(H, W) % 3 * 100
+        ),
         r"mask_000\.png: mask is not binary",
     ),
     "colour mask": (

@@ -55,7 +55,11 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="sampling seed of the model (default: 0)")
     p.add_argument("--steps", type=positive_int, help="sampling steps (default: the checkpoint's)")
     p.add_argument("--solver", choices=("independent", "joint"), default="independent")
-    p.add_argument("--ccm-resolution", type=positive_int, default=296, help="crop size R")
+    p.add_argument(
+        "--ccm-resolution",
+        type=positive_int,
+        help="crop size R (default: the model's; 296 with --oracle)",
+    )
     p.add_argument("--occupancy-resolution", type=positive_int, default=64, help="oracle N")
     p.add_argument(
         "--oracle-mesh",
@@ -107,7 +111,8 @@ def reconstruct(args, scene, case, dest: Path, predictor=None) -> dict:
 
     if predictor is None:
         predictor = build_predictor(args, scene, case)
-    config = ReconstructionConfig(ccm_resolution=args.ccm_resolution, solver=args.solver)
+    r = args.ccm_resolution or getattr(predictor, "ccm_resolution", 296)
+    config = ReconstructionConfig(ccm_resolution=r, solver=args.solver)
     rec = Reconstructor(predictor, config, cache_dir=dest / "stages", force=args.force)(scene)
     return write_reconstruction(dest, scene, rec)
 

@@ -34,10 +34,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
+from PIL import Image
 
 from mirascene.export import SceneObject, read_scene_glb, write_scene_glb
 from mirascene.geometry.camera import intrinsics_from_fov
+from mirascene.inputs import read_image, read_mask
 from mirascene.io import write_bytes_atomic, write_text_atomic
 from mirascene.types import PinholeCamera
 
@@ -52,7 +53,6 @@ DEPTH_FILES = (
 )
 """Files of one ``depth/<source>/`` folder; all are required when the folder exists."""
 _MASK_NAME = re.compile(r"^mask_(\d{3,})\.png$")
-_EIGHT_BIT_MODES = ("1", "L", "LA", "P", "PA", "RGB", "RGBA")
 _SOURCE_NAME = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]*$")
 
 
@@ -199,9 +199,9 @@ def read_case(
     root = Path(root)
     if not root.is_dir():
         raise ValueError(f"{root}: no such case folder")
-    image = _read_image(root / "input" / "scene.png")
+    image = read_image(root / "input" / "scene.png")
     h, w = image.shape[:2]
-    masks = np.stack([_read_mask(p, (h, w)) for p in _mask_paths(root / "input")])
+    masks = np.stack([read_mask(p, (h, w)) for p in _mask_paths(root / "input")])
 
     depth = pcm = valid = camera = None
     source = _choose_depth_source(root / "depth", depth_source)
@@ -325,42 +325,6 @@ def _encode(save) -> bytes:
     buf = io.BytesIO()
     save(buf)
     return buf.getvalue()
-
-
-def _read_image(path: Path) -> np.ndarray:
-    """``(H, W, 3)`` uint8 RGB; alpha dropped, grey and palette images expanded."""
-    return np.asarray(_open_png(path).convert("RGB"), dtype=np.uint8)
-
-
-def _read_mask(path: Path, size: tuple[int, int]) -> np.ndarray:
-    """``(H, W)`` bool from an opaque grey PNG with values {0, 255} or {0, 1}."""
-    arr = np.asarray(_open_png(path).convert("RGBA"))
-    if arr.shape[:2] != size:
-        raise ValueError(
-            f"{path}: mask is {arr.shape[1]} x {arr.shape[0]}, image is {size[1]} x {size[0]}"
-        )
-    if (arr[..., 3] != 255).any():
-        raise ValueError(f"{path}: mask has transparent pixels; expected an opaque 0/255 mask")
-    if (arr[..., :3] != arr[..., :1]).any():
-        raise ValueError(f"{path}: colour mask; expected a grey 0/255 mask")
-    values = set(np.unique(arr[..., 0]).tolist())
-    if not (values <= {0, 255} or values <= {0, 1}):
-        shown = sorted(values - {0, 1, 255})[:5]
-        raise ValueError(f"{path}: mask is not binary (values {shown} besides 0/255 or 0/1)")
-    return arr[..., 0] > 0
-
-
-def _open_png(path: Path) -> Image.Image:
-    if not path.is_file():
-        raise ValueError(f"{path}: missing")
-    try:
-        img = Image.open(path)
-        img.load()
-    except (OSError, SyntaxError, ValueError, UnidentifiedImageError) as err:
-        raise ValueError(f"{path}: corrupted or unreadable image ({err})") from err
-    if img.mode not in _EIGHT_BIT_MODES:
-        raise ValueError(f"{path}: unsupported image mode {img.mode!r} (expected 8 bits)")
-    return img
 
 
 def _read_npy(path: Path, shape: tuple[int, ...], kind: str) -> np.ndarray:
