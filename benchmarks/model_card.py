@@ -5,7 +5,8 @@
    seed 4, 16 scenes), then split into the families held out of training and the rest. On each
    split it runs the training-time validation (``mirascene.train.validate.validate_cogen``:
    occupancy IoU of the sampled geometry, CCM L1 on valid pixels, box 3D-IoU of the pose that
-   RANSAC + Umeyama recover from the sampled CCM).
+   RANSAC + Umeyama recover from the sampled CCM), next to the CCM L1 of the constant
+   prediction ``C = 0`` (what a model that learned nothing about the layout would score).
 2. ``--scenes`` demo scenes (seeds 0..n-1, held-out families only) are reconstructed with the
    model and with the oracle (ground-truth CCM and occupancy at the model's resolution: the
    peer, measured in the same run) and scored with the paper's protocol; the table gives both
@@ -64,7 +65,9 @@ def validation_split(root: Path, families, exclude, model, vae, seed: int) -> di
     batch = default_collate([data[i] for i in range(len(data))])
     steps = model.config.flow.steps
     v = validate_cogen(model, vae, batch, steps, seed)
-    return {"samples": len(data), **dataclasses.asdict(v)}
+    valid = batch["ccm_valid"].bool().expand_as(batch["ccm"])
+    zero_l1 = float(batch["ccm"].abs()[valid].mean())  # the error of predicting C = 0
+    return {"samples": len(data), **dataclasses.asdict(v), "zero_ccm_l1": zero_l1}
 
 
 def main() -> None:
@@ -120,7 +123,7 @@ def main() -> None:
     common.write_json(ARGS.out, result)
     cols = [("data", "Data", "{}"), ("split", "Families", "{}"), ("samples", "Samples", "{}")]
     cols += [("occupancy_iou", "Occupancy IoU ↑", "{:.3f}"), ("ccm_l1", "CCM L1 ↓", "{:.4f}")]
-    cols += [("pose_iou", "Pose box 3D-IoU ↑", "{:.3f}")]
+    cols += [("zero_ccm_l1", "L1 of C = 0", "{:.4f}"), ("pose_iou", "Pose box 3D-IoU ↑", "{:.3f}")]
     print(markdown_table([r for r in validation if r["samples"]], cols))
     print()
     mcols = [("run", "Run", "{}"), ("objects", "Objects", "{}")]

@@ -149,11 +149,12 @@ class DataConfig:
 
 
 def data_preset(name: str = "paper") -> DataConfig:
-    """``paper``: 518 px views, 296 px crops, 64^3 occupancy; ``tiny``: 128, 64, 32^3."""
+    """``paper``: 518 px views, 296 px crops, 64^3 occupancy; ``tiny``: 128, 32, 32^3 (the
+    ``tiny`` model's CCM resolution)."""
     _check_preset(name)
     if name == "tiny":
         return DataConfig(
-            image_size=128, ccm_resolution=64, occupancy_resolution=32, min_visible_pixels=16
+            image_size=128, ccm_resolution=32, occupancy_resolution=32, min_visible_pixels=16
         )
     return DataConfig()
 

@@ -24,6 +24,7 @@ def micro_config(layout: str = "ccm", **transformer) -> ModelConfig:
         layout=dataclasses.replace(
             cfg.layout,
             ccm_resolution=32,
+            ccm_patch=8,
             coord_cube_resolution=16,
             coord_cube_patch=4,
             point_map_patch=8,

@@ -55,7 +55,7 @@ def test_tiny_forward_shapes(layout, batch):
         out = model(xg, xl, torch.rand(2), cond)
     assert xg.shape == (2, 8, 8, 8, 8)
     assert out.geometry.shape == xg.shape and out.layout.shape == xl.shape
-    expected_layout = {"ccm": (2, 3, 64, 64), "raw": (2, 8), "coord_cube": (2, 32**3, 3)}
+    expected_layout = {"ccm": (2, 3, 32, 32), "raw": (2, 8), "coord_cube": (2, 32**3, 3)}
     assert xl.shape == expected_layout[layout]
     tokens = {"ccm": 64, "raw": 8, "coord_cube": 512}
     assert model.transformer.num_tokens == (64, tokens[layout])
@@ -147,3 +147,12 @@ def test_presets_and_config_round_trip():
 def test_config_validation(build):
     with pytest.raises(ValueError):
         build()
+
+
+@pytest.mark.parametrize("cfg", [tiny(), paper()], ids=["tiny", "paper"])
+def test_ccm_patches_fit_through_the_width(cfg):
+    """A CCM token carries p^2 x 7 inputs (noisy CCM, crop RGB, mask) and p^2 x 3 outputs; a
+    width below the input count cannot pass the noise of x_t through (the samples keep pixel
+    noise, as the first tiny preset with patch 8 at width 128 showed)."""
+    p, width = cfg.layout.ccm_patch, cfg.transformer.width
+    assert p * p * 7 <= width and p * p * 3 <= width

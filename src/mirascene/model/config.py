@@ -257,14 +257,18 @@ def paper(layout: str = "ccm") -> ModelConfig:
 
 def tiny(layout: str = "ccm") -> ModelConfig:
     """Every mechanism at CPU size: occupancy 32^3 -> latent 8^3 x 8 (patch 2: 64 tokens), CCM
-    64 / patch 8 (64 tokens), Coord Cube 32^3 / patch 4 (512 tokens), 4 x 128 x 4 MoT, a conv
-    encoder at 64 px (64 tokens per image, width 64)."""
+    32 / patch 4 (64 tokens), Coord Cube 32^3 / patch 4 (512 tokens), 4 x 128 x 4 MoT, a conv
+    encoder at 64 px (64 tokens per image, width 64).
+
+    A CCM patch carries ``p^2 x 7`` input values (noisy CCM, crop RGB, crop mask) and ``p^2 x 3``
+    output values; both must fit through the width, or the stream cannot pass the noise of
+    ``x_t`` through and its samples keep pixel noise (patch 8 at width 128 did: 448 -> 128)."""
     return ModelConfig(
         vae=VAEConfig(resolution=32, channels=(16, 32, 64), res_blocks=1, middle_blocks=1),
         encoder=EncoderConfig(
             kind="conv", image_size=64, patch_size=8, hidden_size=64, layers=2, freeze=False
         ),
-        layout=LayoutConfig(kind=layout, ccm_resolution=64, coord_cube_patch=4),
+        layout=LayoutConfig(kind=layout, ccm_resolution=32, ccm_patch=4, coord_cube_patch=4),
         transformer=TransformerConfig(width=128, depth=4, heads=4, geometry_patch=2),
         flow=FlowConfig(steps=10),
     )
