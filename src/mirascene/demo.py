@@ -68,9 +68,14 @@ def held_out_families(checkpoint: str | os.PathLike | None) -> tuple[str, ...]:
     return FALLBACK_FAMILIES
 
 
-def render_demo_case(out: Path, seed: int, families: tuple[str, ...], objects=(3, 5)) -> Path:
-    """One scene view of ``families`` at the ``tiny`` data preset; returns its case folder."""
+def render_demo_case(
+    out: Path, seed: int, families: tuple[str, ...], objects=(3, 5), image_size: int | None = None
+) -> Path:
+    """One scene view of ``families`` at the ``tiny`` data preset (``image_size`` px if given);
+    returns its case folder."""
     cfg = replace(data_preset("tiny"), scene_objects=tuple(objects))
+    if image_size is not None:
+        cfg = replace(cfg, image_size=image_size)
     library = AssetLibrary(families=families, seed=seed)
     generate("scenes", out, 1, cfg, library, seed=seed, preset="demo", progress=False)
     (case,) = sorted((out / "cases").iterdir())
