@@ -42,7 +42,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mirascene.commands.evaluate import COLUMNS, LABELS, _fmt
+    from mirascene.commands.evaluate import COLUMNS, LABELS, format_metric
     from mirascene.demo import run_demo
     from mirascene.evaluate.protocol import EvaluationConfig
 
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"| {name} | 0/{r.objects} | " + " | ".join("-" for _ in COLUMNS) + " |")
             continue
         means = r.result.means()
-        cells = " | ".join(_fmt(c, means[c]) for c in COLUMNS)
+        cells = " | ".join(format_metric(c, means[c]) for c in COLUMNS)
         print(f"| {name} | {r.reconstructed}/{r.objects} | {cells} |")
     print(
         "\nMetrics are over the reconstructed objects; CD, EMD, ADD-S in normalised units, "

@@ -198,9 +198,9 @@ def markdown_table(results, summary, tau: float = 0.1) -> str:
     for r in results:
         if r.error is None:
             means = r.means()
-            cells = " | ".join(_fmt(c, means[c]) for c in COLUMNS)
+            cells = " | ".join(format_metric(c, means[c]) for c in COLUMNS)
             lines.append(f"| {r.name} | {len(r.objects)} | {cells} |")
-    cells = " | ".join(f"**{_fmt(c, summary.means[c])}**" for c in COLUMNS)
+    cells = " | ".join(f"**{format_metric(c, summary.means[c])}**" for c in COLUMNS)
     lines.append(f"| **Mean ({summary.scenes} scenes)** | {summary.objects} | {cells} |")
     errors = [r for r in results if r.error is not None]
     if errors:
@@ -209,7 +209,8 @@ def markdown_table(results, summary, tau: float = 0.1) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _fmt(metric: str, value: float) -> str:
+def format_metric(metric: str, value: float) -> str:
+    """A table cell: ICP-Rot in degrees to 2 decimals, the others to 4; a dash for NaN."""
     if value is None or not math.isfinite(value):
         return "–"
     return f"{value:.2f}" if metric == "icp_rot" else f"{value:.4f}"
