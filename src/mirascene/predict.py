@@ -166,16 +166,13 @@ class ModelPredictor:
 def load_predictor(
     checkpoint: str | os.PathLike | None = None,
     *,
-    ccm_resolution: int | None = None,
     seed: int = 0,
     steps: int | None = None,
     guidance_scale: float | None = None,
     device: str | None = None,
 ) -> ModelPredictor:
-    """A :class:`ModelPredictor` from ``checkpoint`` (default: the shipped one). ``device``
-    defaults to CUDA when available. ``ccm_resolution`` is accepted for symmetry with the crop
-    stage; crops of another size are resized to the model's."""
-    del ccm_resolution  # crops of any size are resized to the model's R
+    """A :class:`ModelPredictor` from ``checkpoint`` (default: the shipped one); ``device``
+    defaults to CUDA when available. Crops of any size are resized to the model's ``R``."""
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     sampling = SamplingConfig(steps=steps, guidance_scale=guidance_scale, seed=seed)
     return ModelPredictor.from_checkpoint(checkpoint, sampling, device)

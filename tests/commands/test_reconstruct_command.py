@@ -89,10 +89,10 @@ def _statuses(files):
 
 def test_image_path_runs_the_model_and_caches(files, model):
     assert main(_args(files)) == 0
-    assert model == [{"checkpoint": None, "ccm_resolution": 64, "seed": 0, "steps": None}]
+    assert model == [{"checkpoint": None, "seed": 0, "steps": None}]
     assert set(_statuses(files)) == {"ok"} and (files / "out" / "scene.glb").is_file()
     assert main(_args(files, "--checkpoint", "ckpt", "--seed", "5", "--steps", "3")) == 0
-    assert model[-1] == {"checkpoint": "ckpt", "ccm_resolution": 64, "seed": 5, "steps": 3}
+    assert model[-1] == {"checkpoint": "ckpt", "seed": 5, "steps": 3}
     report = json.loads((files / "out" / "report.json").read_text())
     assert all(not r["computed"] for r in report["stages"].values())  # the stub's fingerprint
 

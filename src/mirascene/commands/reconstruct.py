@@ -134,9 +134,7 @@ def build_predictor(args: argparse.Namespace, scene, case):
         )
     from mirascene.predict import load_predictor
 
-    return load_predictor(
-        args.checkpoint, ccm_resolution=args.ccm_resolution, seed=args.seed, steps=args.steps
-    )
+    return load_predictor(args.checkpoint, seed=args.seed, steps=args.steps)
 
 
 def read_inputs(args: argparse.Namespace):
