@@ -91,7 +91,7 @@ def test_dinov2_loads_from_a_local_folder_only(tmp_path, micro, batch):
         hidden = reference(pixel_values=x, output_hidden_states=True).hidden_states[-1][:, 1:]
     assert tokens.shape == (2, 4, 32)
     torch.testing.assert_close(tokens, torch.nn.functional.layer_norm(hidden, (32,)))
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(ValueError, match="dinov2-large does not exist"):
         Dinov2Encoder.from_pretrained(tmp_path / "facebook" / "dinov2-large")
 
     # the co-generation model with this encoder: frozen, and its weights saved with the model

@@ -5,6 +5,12 @@ mira-scene train --preset tiny --stage vae      --data DATA --out runs/vae
 mira-scene train --preset tiny --stage pretrain --data DATA --out runs/pre --vae runs/vae
 mira-scene train --preset tiny --stage finetune --data SCENES --out runs/ft --init runs/pre
 mira-scene train ... --out RUN --resume [--steps N]
+mira-scene train --preset paper --stage pretrain ... --dinov2 weights/dinov2-large
+
+``--dinov2 DIR`` loads pretrained DINOv2 weights (a local ``transformers`` folder: config.json +
+model.safetensors, e.g. a ``facebook/dinov2-large`` snapshot; never downloaded) into the frozen
+encoder before training; the run's ``model.safetensors`` then carries them to fine-tuning
+(``--init``) and inference. It must match the preset's encoder (``paper``: ViT-L/14 at 518 px).
 
 Under torchrun (DistributedDataParallel, gloo on CPU, NCCL on CUDA)::
 
@@ -37,6 +43,11 @@ def register(sub) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--init", metavar="RUN", help="initialise the model from this run / folder")
     p.add_argument("--vae", metavar="RUN", help="the frozen VAE (a vae run) of pretrain/finetune")
+    p.add_argument(
+        "--dinov2",
+        metavar="DIR",
+        help="pretrained DINOv2 weights for the encoder (local transformers folder, not --init)",
+    )
     p.add_argument("--val-data", metavar="DIR", help="validation data (default: --data)")
     p.add_argument("--families", nargs="+", metavar="F", help="train on these families only")
     p.add_argument("--exclude-families", nargs="+", default=[], metavar="F", help="hold these out")
@@ -67,10 +78,30 @@ def _configs(args: argparse.Namespace):
     return train_config, model_config
 
 
+def _check_dinov2(args: argparse.Namespace, train_config, model_config) -> None:
+    """``--dinov2`` fits this run: a co-generation stage started afresh (a resumed run or an
+    ``--init`` run already holds its encoder's weights, which would replace the folder's) with
+    a ``dinov2`` encoder of the folder's sizes."""
+    from mirascene.model.encoders import check_dinov2_folder
+
+    if args.dinov2 is None:
+        return
+    if train_config.stage == "vae":
+        raise ValueError("--dinov2: stage 'vae' has no image encoder")
+    for flag, given in (("--resume", args.resume), ("--init", args.init)):
+        if given:
+            raise ValueError(
+                f"--dinov2 with {flag}: that run's model.safetensors already holds the encoder"
+            )
+    check_dinov2_folder(model_config.encoder, args.dinov2)
+
+
 def run(args: argparse.Namespace) -> int:
+    from mirascene.model.encoders import use_dinov2_weights
     from mirascene.train.loop import DataSpec, train
 
     train_config, model_config = _configs(args)
+    _check_dinov2(args, train_config, model_config)
     data = DataSpec(
         train=args.data,
         val=args.val_data,
@@ -78,17 +109,18 @@ def run(args: argparse.Namespace) -> int:
         exclude_families=tuple(args.exclude_families),
         val_families=tuple(args.val_families) if args.val_families else None,
     )
-    result = train(
-        train_config,
-        model_config,
-        data,
-        args.out,
-        resume=args.resume,
-        init=args.init,
-        vae_source=args.vae,
-        device=args.device,
-        progress=not args.quiet,
-    )
+    with use_dinov2_weights(args.dinov2):  # CoGenModel(model_config) in the loop loads them
+        result = train(
+            train_config,
+            model_config,
+            data,
+            args.out,
+            resume=args.resume,
+            init=args.init,
+            vae_source=args.vae,
+            device=args.device,
+            progress=not args.quiet,
+        )
     val = "" if result.validation is None else f", validation {result.validation.as_dict('')}"
     print(
         f"{train_config.stage}: {result.step} steps in {result.seconds:.1f} s, "
