@@ -1,12 +1,30 @@
-"""Validation numbers of a run (paper, Sec. "Experiments", at training time).
+"""Validation numbers of a run, each beside a trivial peer measured on the same batch (paper,
+Sec. "Experiments", at training time).
+
+Model numbers (means over the validation batch):
 
 - ``occupancy_iou``: IoU of the predicted and true occupancy (the VAE's reconstruction from the
   posterior mean for stage ``vae``; the decoded *sampled* geometry latent otherwise);
-- ``ccm_l1``: mean absolute error of the sampled CCM on the valid pixels (canonical units);
+- ``ccm_l1``: ``sum_{b, c, u in V} |C_hat - C| / (3 |V|)`` over the valid pixels ``V`` of the
+  whole batch (canonical units);
 - ``pose_iou``: 3D-IoU of the axis-aligned boxes of the object's occupied voxels placed by the
-  true pose and by the recovered one. The CCM layout recovers it with
-  :func:`mirascene.geometry.estimate_similarity` from the sampled CCM to the crop's point map
-  (valid pixels); Raw and Coord Cube decode their own pose.
+  true pose and by the recovered one (:func:`box_iou`). The CCM layout recovers it as the
+  reconstruction pipeline does (:mod:`mirascene.pipeline`): the pairs of the sampled CCM and the
+  crop's point map on the crop mask go through
+  :func:`mirascene.geometry.extract_correspondences` (near-origin and depth-edge filters, the
+  pipeline's :class:`~mirascene.config.CorrespondenceConfig`; the edge score is computed on the
+  crop's point map, as the full scene's is not in the batch), then
+  :func:`mirascene.geometry.estimate_similarity` (RANSAC, the pipeline's
+  :class:`~mirascene.config.AlignConfig`). A fit whose status is not ``ok`` scores 0, as the
+  pipeline would not place the object. Raw and Coord Cube decode their own pose;
+- ``failed_fits`` (CCM layout): the share of objects whose fit failed.
+
+Peers (what a model that learned nothing would score):
+
+- ``mean_shape_iou``: IoU of the *training-set* mean shape (:func:`fit_mean_shape`) with each
+  target;
+- ``zero_ccm_l1``: the L1 of ``C = 0``, same normalisation as ``ccm_l1``;
+- ``ccm_free_pose_iou``: box IoU of :func:`ccm_free_pose`, a pose from the crop's point map alone.
 
 Everything random here comes from a generator seeded by the caller: validation never touches
 the global RNG, so it does not change the run it measures.
@@ -20,12 +38,17 @@ import numpy as np
 import torch
 
 from mirascene.evaluate.metrics import aabb_iou, bounding_box
-from mirascene.geometry import estimate_similarity
+from mirascene.geometry import estimate_similarity, extract_correspondences
 from mirascene.geometry.voxels import voxel_centers
 from mirascene.model.flow import sample
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
-from mirascene.types import Sim3
+from mirascene.pipeline import ReconstructionConfig
+from mirascene.types import Sim3, SimilarityFit
+
+UPRIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+"""Rotation of the CCM-free pose: canonical ``+X -> +X``, ``+Y -> -Z`` (away from the camera),
+``+Z -> +Y`` (canonical up to the OpenGL camera's up); ``-90 deg`` about X, ``det = +1``."""
 
 
 @dataclass(frozen=True)
@@ -37,10 +60,43 @@ class Validation:
     ccm_l1: float | None = None
     """CCM layout only: mean absolute CCM error on valid pixels."""
     pose_iou: float | None = None
-    """Co-generation stages: 3D-IoU of the recovered pose's box against the true one."""
+    """Co-generation stages: 3D-IoU of the recovered pose's box against the true one (failed
+    fits score 0)."""
+    failed_fits: float | None = None
+    """CCM layout only: share of objects whose pose fit did not succeed."""
+    mean_shape_iou: float | None = None
+    """Peer of ``occupancy_iou``: the training-set mean shape (when one was given)."""
+    zero_ccm_l1: float | None = None
+    """Peer of ``ccm_l1``: the constant prediction ``C = 0``."""
+    ccm_free_pose_iou: float | None = None
+    """Peer of ``pose_iou``: :func:`ccm_free_pose` (centroid, extent, upright rotation)."""
 
     def as_dict(self, prefix: str = "val/") -> dict[str, float]:
         return {prefix + k: v for k, v in asdict(self).items() if v is not None}
+
+
+@dataclass(frozen=True, eq=False)
+class MeanShape:
+    """The thresholded mean occupancy of a training set (:func:`fit_mean_shape`)."""
+
+    occupancy: torch.Tensor
+    """``(N, N, N)`` bool: ``m >= level`` with ``m`` the mean training occupancy."""
+    level: float
+    """The threshold, chosen for the best mean IoU on the training samples."""
+    train_iou: float
+    """That mean IoU over the training samples."""
+    samples: int
+    """Training samples averaged."""
+
+
+@dataclass(frozen=True, eq=False)
+class PoseScores:
+    """Per-object box IoUs of recovered poses (:func:`score_ccm_poses`)."""
+
+    ious: np.ndarray
+    """``(B,)`` box 3D-IoU, 0 where the fit failed."""
+    failed: np.ndarray
+    """``(B,)`` bool: the fit's status was not ``ok``."""
 
 
 def occupancy_iou(logits: torch.Tensor, occupancy: torch.Tensor) -> float:
@@ -51,6 +107,61 @@ def occupancy_iou(logits: torch.Tensor, occupancy: torch.Tensor) -> float:
     inter = (pred & true).sum(1).float()
     union = (pred | true).sum(1).float()
     return float(torch.where(union > 0, inter / union.clamp_min(1), 1.0).mean())
+
+
+def ccm_l1(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> float:
+    """``sum |pred - target| / (3 |V|)`` over the valid pixels ``V`` of the batch.
+
+    ``pred``, ``target``: ``(B, 3, R, R)``; ``valid``: ``(B, 1, R, R)`` bool. 0 when no pixel is
+    valid. ``ccm_l1(zeros, target, valid)`` is the ``C = 0`` peer.
+    """
+    valid = valid.bool().expand_as(target)
+    if not valid.any():
+        return 0.0
+    return float((pred.float() - target.float()).abs()[valid].mean())
+
+
+def fit_mean_shape(occupancy: torch.Tensor, chunk: int = 64) -> MeanShape:
+    """The training-set mean shape, thresholded at its IoU-best level.
+
+    With ``m_v = (1/B) sum_b o_{b,v}`` over the ``B`` training occupancies ``o_b`` and
+    ``S(l) = {v : m_v >= l}``, the level is
+
+        l* = argmax_{l in {m_v > 0}} (1/B) sum_b IoU(S(l), o_b)
+
+    (ties go to the highest level). It is exact: voxels sorted by ``m`` make every ``S(l)`` a
+    prefix, so ``|S n o_b|`` for all levels is one cumulative sum per sample.
+
+    Args:
+        occupancy: ``(B, 1, N, N, N)`` or ``(B, N, N, N)`` training occupancies (0/1).
+        chunk: samples scored together (memory ``chunk * N^3`` doubles).
+
+    Raises:
+        ValueError: no sample, or every sample empty.
+    """
+    occ = occupancy.reshape(occupancy.shape[0], *occupancy.shape[-3:]).bool()
+    if occ.shape[0] == 0:
+        raise ValueError("validate.py: fit_mean_shape: no training occupancy given")
+    b, shape = occ.shape[0], occ.shape[1:]
+    flat = occ.flatten(1)
+    counts = flat.sum(0)
+    order = torch.sort(counts, descending=True, stable=True).indices
+    c = counts[order]
+    ends = torch.nonzero((c > 0) & torch.cat([c[1:] < c[:-1], c.new_ones(1, dtype=torch.bool)]))
+    ends = ends[:, 0] + 1  # prefix lengths |S(l)| of the distinct positive levels
+    if len(ends) == 0:
+        raise ValueError("validate.py: fit_mean_shape: every training occupancy is empty")
+    total = torch.zeros(len(ends), dtype=torch.float64)
+    for i in range(0, b, chunk):
+        part = flat[i : i + chunk][:, order].double()
+        inter = part.cumsum(1)[:, ends - 1]
+        union = ends.double() + part.sum(1, keepdim=True) - inter
+        total += torch.where(union > 0, inter / union.clamp_min(1), 1.0).sum(0)
+    best = int(torch.argmax(total))
+    keep = torch.zeros_like(counts, dtype=torch.bool)
+    keep[order[: int(ends[best])]] = True
+    level = float(c[int(ends[best]) - 1]) / b
+    return MeanShape(keep.reshape(shape), level, float(total[best]) / b, b)
 
 
 def box_iou(occupancy: np.ndarray, true: Sim3, pred: Sim3) -> float:
@@ -66,56 +177,163 @@ def box_iou(occupancy: np.ndarray, true: Sim3, pred: Sim3) -> float:
     return float(aabb_iou(a, b))
 
 
+def ccm_free_pose(points: np.ndarray) -> Sim3 | None:
+    """A pose from the object's camera points ``P (N, 3)`` alone, with no CCM.
+
+    ``t = mean(P)`` (the centroid), ``R = UPRIGHT`` (canonical ``+Z`` to camera ``+Y``,
+    canonical ``+Y`` to camera ``-Z``) and ``s = ||max(P) - min(P)||_2 / sqrt(3)``: the
+    canonical unit box's diagonal ``sqrt(3)`` scaled to the diagonal of the points'
+    axis-aligned box. None without a finite point or with zero extent.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    p = p[np.isfinite(p).all(1)]
+    if len(p) == 0:
+        return None
+    s = float(np.linalg.norm(p.max(0) - p.min(0))) / np.sqrt(3.0)
+    return Sim3(s, UPRIGHT, p.mean(0)) if s > 0 else None
+
+
+def recover_pose(
+    ccm: np.ndarray, pcm: np.ndarray, mask: np.ndarray, config: ReconstructionConfig
+) -> SimilarityFit:
+    """The pipeline's pose of one object from its crop: CCM ``(3, R, R)``, point map
+    ``(3, R, R)`` (0 where no surface) and mask ``(R, R)``; the fit's ``status`` says whether
+    it succeeded."""
+    pairs = extract_correspondences(
+        np.moveaxis(ccm, 0, -1),
+        np.moveaxis(pcm, 0, -1),
+        np.asarray(mask, bool),
+        config=config.correspondence,
+    )
+    return estimate_similarity(pairs.canonical, pairs.camera, "ransac", config=config.align)
+
+
+def score_ccm_poses(
+    ccm: torch.Tensor, batch: dict, config: ReconstructionConfig | None = None
+) -> PoseScores:
+    """Box IoUs of the poses :func:`recover_pose` finds from ``ccm (B, 3, R, R)`` and the
+    batch's ``crop_pcm``, ``crop_mask``, occupancy and true pose; a failed fit scores 0."""
+    config = config or ReconstructionConfig()
+    ccm_np = ccm.float().cpu().numpy()
+    pcm = batch["crop_pcm"].float().cpu().numpy()
+    mask = _mask(batch)
+    occ = batch["occupancy"][:, 0].cpu().numpy()
+    ious, failed = [], []
+    for c, p, m, o, t in zip(ccm_np, pcm, mask, occ, _true_poses(batch)):
+        fit = recover_pose(c, p, m, config)
+        failed.append(not fit.ok)
+        ious.append(box_iou(o, t, fit.transform) if fit.ok else 0.0)
+    return PoseScores(np.array(ious, dtype=np.float64), np.array(failed, dtype=bool))
+
+
+def ccm_free_pose_iou(batch: dict) -> float:
+    """Mean box IoU of :func:`ccm_free_pose` on the crop point map's valid pixels (crop mask
+    and depth ``-Z > 0``); an object without such a pixel scores 0."""
+    pcm = batch["crop_pcm"].float().cpu().numpy()
+    occ = batch["occupancy"][:, 0].cpu().numpy()
+    ious = []
+    for p, m, o, t in zip(pcm, _mask(batch), occ, _true_poses(batch)):
+        pose = ccm_free_pose(p[:, m & (p[2] < 0)].T)
+        ious.append(0.0 if pose is None else box_iou(o, t, pose))
+    return float(np.mean(ious))
+
+
+def mean_shape_iou(shape: torch.Tensor, occupancy: torch.Tensor) -> float:
+    """Mean IoU of one ``(N, N, N)`` shape with every target ``(B, 1, N, N, N)``."""
+    shape = torch.as_tensor(shape).to(occupancy.device).bool()
+    if tuple(shape.shape) != tuple(occupancy.shape[-3:]):
+        raise ValueError(
+            f"validate.py: mean shape is {tuple(shape.shape)}, occupancy is "
+            f"{tuple(occupancy.shape[-3:])}"
+        )
+    logits = (shape.float() - 0.5).expand_as(occupancy[:, 0])
+    return occupancy_iou(logits, occupancy)
+
+
+def _mask(batch: dict) -> np.ndarray:
+    """``(B, R, R)`` bool object mask of the crops (the crop mask, else the CCM validity)."""
+    m = batch["crop_mask"] if "crop_mask" in batch else batch["ccm_valid"]
+    return m[:, 0].cpu().numpy() > 0.5
+
+
 def _true_poses(batch: dict) -> list[Sim3]:
     s, r, t = (batch[k].double().cpu().numpy() for k in ("scale", "rotation", "translation"))
     return [Sim3(si, ri, ti) for si, ri, ti in zip(s, r, t)]
 
 
-def _ccm_pose(ccm: np.ndarray, pcm: np.ndarray, valid: np.ndarray, seed: int) -> Sim3 | None:
-    """Pose from one sampled CCM ``(3, R, R)`` and crop point map ``(3, R, R)``."""
-    use = valid & np.any(pcm != 0, axis=0)
-    if use.sum() < 3:
-        return None
-    fit = estimate_similarity(ccm[:, use].T, pcm[:, use].T, seed=seed)
-    return fit.transform
-
-
 @torch.no_grad()
-def validate_vae(vae: SparseStructureVAE, batch: dict) -> Validation:
-    """Occupancy IoU of the reconstruction from the posterior mean."""
+def validate_vae(
+    vae: SparseStructureVAE, batch: dict, *, mean_shape: torch.Tensor | None = None
+) -> Validation:
+    """Occupancy IoU of the reconstruction from the posterior mean (and of ``mean_shape``
+    ``(N, N, N)``, the peer, when given)."""
     occ = batch["occupancy"]
-    return Validation(occupancy_iou(vae.decode(vae.encode(occ).mean), occ))
+    peer = None if mean_shape is None else mean_shape_iou(mean_shape, occ)
+    return Validation(occupancy_iou(vae.decode(vae.encode(occ).mean), occ), mean_shape_iou=peer)
 
 
 @torch.no_grad()
 def validate_cogen(
-    model: CoGenModel, vae: SparseStructureVAE, batch: dict, steps: int, seed: int
+    model: CoGenModel,
+    vae: SparseStructureVAE,
+    batch: dict,
+    steps: int,
+    seed: int,
+    *,
+    mean_shape: torch.Tensor | None = None,
+    reconstruction: ReconstructionConfig | None = None,
 ) -> Validation:
     """Sample geometry and layout for ``batch`` (``steps`` Euler steps, the config's guidance)
-    and score them (see the module docstring)."""
+    and score them and their peers (see the module docstring).
+
+    Args:
+        mean_shape: ``(N, N, N)`` bool training-set mean shape (:func:`fit_mean_shape`); None
+            leaves ``mean_shape_iou`` out.
+        reconstruction: the pipeline settings whose correspondence filters and alignment
+            recover the CCM layout's poses (default: the pipeline's defaults).
+    """
     device = batch["occupancy"].device
     generator = torch.Generator(device).manual_seed(seed)
     out = sample(model, model.encode_conditions(batch), steps=steps, generator=generator)
     occ = batch["occupancy"]
     iou = occupancy_iou(vae.decode(out.geometry), occ)
-    occ_np = occ[:, 0].cpu().numpy()
-    true = _true_poses(batch)
-    ccm_l1 = None
+    peers = {
+        "mean_shape_iou": None if mean_shape is None else mean_shape_iou(mean_shape, occ),
+        "ccm_free_pose_iou": ccm_free_pose_iou(batch),
+    }
     if model.config.layout.kind == "ccm":
         ccm = model.layout.decode(out.layout).float()
-        valid = batch["ccm_valid"].bool().expand_as(ccm)
-        err = (ccm - batch["ccm"].float()).abs()
-        ccm_l1 = float(err[valid].mean()) if valid.any() else 0.0
-        ccm_np, pcm_np = ccm.cpu().numpy(), batch["crop_pcm"].float().cpu().numpy()
-        valid_np = batch["ccm_valid"][:, 0].cpu().numpy()
-        poses = [
-            _ccm_pose(c, p, v, seed + i)
-            for i, (c, p, v) in enumerate(zip(ccm_np, pcm_np, valid_np))
-        ]
-    else:
-        poses = model.layout.decode_pose(out.layout)
+        target, valid = batch["ccm"].float(), batch["ccm_valid"]
+        scores = score_ccm_poses(ccm, batch, reconstruction)
+        return Validation(
+            iou,
+            ccm_l1(ccm, target, valid),
+            float(scores.ious.mean()),
+            float(scores.failed.mean()),
+            zero_ccm_l1=ccm_l1(torch.zeros_like(target), target, valid),
+            **peers,
+        )
+    poses = model.layout.decode_pose(out.layout)
+    true = _true_poses(batch)
+    occ_np = occ[:, 0].cpu().numpy()
     ious = [0.0 if p is None else box_iou(o, t, p) for o, t, p in zip(occ_np, true, poses)]
-    return Validation(iou, ccm_l1, float(np.mean(ious)))
+    return Validation(iou, pose_iou=float(np.mean(ious)), **peers)
 
 
-__all__ = ["Validation", "box_iou", "occupancy_iou", "validate_cogen", "validate_vae"]
+__all__ = [
+    "UPRIGHT",
+    "MeanShape",
+    "PoseScores",
+    "Validation",
+    "box_iou",
+    "ccm_free_pose",
+    "ccm_free_pose_iou",
+    "ccm_l1",
+    "fit_mean_shape",
+    "mean_shape_iou",
+    "occupancy_iou",
+    "recover_pose",
+    "score_ccm_poses",
+    "validate_cogen",
+    "validate_vae",
+]
