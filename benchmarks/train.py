@@ -1,15 +1,24 @@
-"""Training speed of ``tiny`` on CPU: samples per second, one and two processes.
+"""Training speed of ``tiny`` on CPU: samples per second, the original loop against the new.
 
 Generates ``--samples`` object views with the data engine (``tiny`` sizes, procedural assets,
 seed ``--seed``), then runs ``--steps`` steps of each stage (``vae`` and ``pretrain`` with the
-CCM layout) as one plain process and as two processes under ``torch.distributed.run`` (gloo,
-DistributedDataParallel), batch ``--batch`` per process. Samples per second count every process
-(global batch / step time) and come from the run's ``metrics.jsonl``, the first log interval
-(warm-up) left out. Validation is not timed (it runs once, at the end).
+CCM layout) in several set-ups, each as one plain process or as two processes under
+``torch.distributed.run`` (gloo, DistributedDataParallel):
+
+- ``old``: the original loop (``preload=False``, ``fused_optimizer=False``): every batch read
+  from disk and, for pre-training, encoded by the frozen VAE at every step;
+- ``new``: data in memory with the latents encoded once, fused AdamW (the ``tiny`` preset).
+
+Same model, same seed: where old and new compute the same thing (same batch, same processes) the
+losses of their first log interval are compared (``loss_delta``). Samples per second count every
+process (global batch / step time) and come from the run's ``metrics.jsonl``, the first log
+interval (warm-up) left out; ``wall_s`` is the whole run (start-up, preload, steps, one
+validation). ``speedup`` divides each row's rate by the best ``old`` rate of
+its stage. Validation is not timed (it runs once, at the end).
 
 Writes ``benchmarks/results/train.json`` and prints a Markdown table.
 
-    python benchmarks/train.py [--steps 12] [--batch 4] [--samples 16] [--threads 1]
+    python benchmarks/train.py [--steps 12] [--samples 64] [--threads 1]
 """
 
 from __future__ import annotations
@@ -24,9 +33,8 @@ import common
 def parse_args(argv=None) -> argparse.Namespace:
     p = common.parser(__doc__, "train")
     p.add_argument("--steps", type=int, default=12, help="steps per run (a third is warm-up)")
-    p.add_argument("--batch", type=int, default=4, help="samples per step and process")
-    p.add_argument("--samples", type=int, default=16, help="generated training samples")
-    p.add_argument("--worker", nargs=3, metavar=("DATA", "RUN", "STAGE"), help=argparse.SUPPRESS)
+    p.add_argument("--samples", type=int, default=64, help="generated training samples")
+    p.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
     return p.parse_args(argv)
 
 
@@ -36,6 +44,7 @@ common.pin_threads(ARGS.threads)
 import dataclasses
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import torch
@@ -44,10 +53,17 @@ from mirascene.report import markdown_table
 from mirascene.train.metrics import read_metrics
 
 STAGES = ("vae", "pretrain")
-PROCESSES = (1, 2)
+SETUPS = (  # (loop, processes, threads per process, batch per process)
+    ("old", 1, 1, 4),
+    ("old", 2, 1, 4),
+    ("new", 1, 1, 4),
+    ("new", 2, 1, 4),
+    ("new", 1, 2, 16),
+    ("new", 2, 1, 16),
+)
 
 
-def worker(data: str, run: str, stage: str) -> None:
+def worker(data: str, run: str, stage: str, loop: str, batch: str) -> None:
     """One training process (of a plain run or of torchrun's)."""
     from mirascene.model import tiny
     from mirascene.train import train_preset
@@ -56,8 +72,10 @@ def worker(data: str, run: str, stage: str) -> None:
     torch.set_num_threads(ARGS.threads)
     cfg = dataclasses.replace(
         train_preset("tiny", stage, "ccm"),
+        preload=loop == "new",
+        fused_optimizer=loop == "new",
         steps=ARGS.steps,
-        batch_size=ARGS.batch,
+        batch_size=int(batch),
         log_every=max(ARGS.steps // 3, 1),
         val_every=0,
         val_samples=1,
@@ -68,24 +86,45 @@ def worker(data: str, run: str, stage: str) -> None:
     train(cfg, tiny("ccm"), DataSpec(data), run, progress=False)
 
 
-def measure(data: str, root: Path, stage: str, processes: int) -> dict:
-    run = root / f"{stage}-{processes}"
-    me = [os.path.abspath(__file__), "--threads", str(ARGS.threads), "--seed", str(ARGS.seed)]
-    me += ["--steps", str(ARGS.steps), "--batch", str(ARGS.batch)]
-    me += ["--worker", data, os.fspath(run), stage]
+def measure(data: str, root: Path, stage: str, setup: tuple) -> dict:
+    loop, processes, threads, batch = setup
+    run = root / f"{stage}-{loop}-{processes}x{threads}-b{batch}"
+    me = [os.path.abspath(__file__), "--threads", str(threads), "--seed", str(ARGS.seed)]
+    me += ["--steps", str(ARGS.steps)]
+    me += ["--worker", data, os.fspath(run), stage, loop, str(batch)]
     cmd = [sys.executable, *me]
     if processes > 1:
         cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
         cmd += ["--nproc_per_node", str(processes), *me]
-    subprocess.run(cmd, check=True, env={**os.environ, "OMP_NUM_THREADS": str(ARGS.threads)})
-    rates = [r["samples_per_s"] for r in read_metrics(run) if "samples_per_s" in r][1:]
+    started = time.perf_counter()
+    subprocess.run(cmd, check=True, env={**os.environ, "OMP_NUM_THREADS": str(threads)})
+    wall = time.perf_counter() - started
+    records = [r for r in read_metrics(run) if "samples_per_s" in r]
+    rates = [r["samples_per_s"] for r in records][1:]
+    rate = sum(rates) / len(rates)
     return {
+        "loop": loop,
         "stage": stage,
         "processes": processes,
-        "batch_per_process": ARGS.batch,
-        "threads_per_process": ARGS.threads,
-        "samples_per_s": sum(rates) / len(rates),
+        "threads_per_process": threads,
+        "batch_per_process": batch,
+        "samples_per_s": rate,
+        "first_loss": records[0]["loss"],
+        "wall_s": wall,
     }
+
+
+def compare(rows: list[dict]) -> None:
+    """Speed-ups over the best old rate of the stage; loss deltas of matching set-ups."""
+    for r in rows:
+        old = [o for o in rows if o["loop"] == "old" and o["stage"] == r["stage"]]
+        r["speedup"] = r["samples_per_s"] / max(o["samples_per_s"] for o in old)
+        twin = [
+            o
+            for o in old
+            if (o["processes"], o["batch_per_process"]) == (r["processes"], r["batch_per_process"])
+        ]
+        r["loss_delta"] = abs(r["first_loss"] - twin[0]["first_loss"]) if twin else None
 
 
 def main() -> None:
@@ -108,7 +147,8 @@ def main() -> None:
             seed=ARGS.seed,
             progress=False,
         )
-        rows = [measure(data, Path(tmp), s, n) for s in STAGES for n in PROCESSES]
+        rows = [measure(data, Path(tmp), s, setup) for s in STAGES for setup in SETUPS]
+    compare(rows)
     result = {
         "machine": common.machine(ARGS.threads, torch=torch.__version__),
         "steps": ARGS.steps,
@@ -121,9 +161,14 @@ def main() -> None:
             rows,
             [
                 ("stage", "stage", "{}"),
+                ("loop", "loop", "{}"),
                 ("processes", "processes", "{}"),
+                ("threads_per_process", "threads / process", "{}"),
                 ("batch_per_process", "batch / process", "{}"),
                 ("samples_per_s", "samples / s", "{:.1f}"),
+                ("speedup", "x best old", "{:.2f}"),
+                ("loss_delta", "loss delta vs old", "{}"),
+                ("wall_s", "wall s (with preload)", "{:.1f}"),
             ],
         )
     )

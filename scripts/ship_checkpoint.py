@@ -3,9 +3,10 @@
     python scripts/ship_checkpoint.py WORK DEST
 
 WORK is the folder of ``scripts/train_tiny.sh`` (``objects/``, ``scenes/``, ``vae/``,
-``pretrain/``, ``finetune/``); DEST gets ``config.json``, ``model.safetensors``, ``vae/`` (no
-optimizer state) and ``training.json``: the data seeds and counts, the held-out families, each
-stage's steps, wall time and last validation, all read from the run folders themselves.
+``pretrain/``, ``finetune/``); DEST gets ``config.json``, ``model.safetensors`` (the run's EMA
+weights when it kept an EMA), ``vae/`` (no optimizer state) and ``training.json``: the data
+seeds and counts, the held-out families, each stage's steps, wall time and last validation, all
+read from the run folders themselves.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ def stage_record(run: Path) -> dict:
         "batch_size": cfg["batch_size"],
         "lr": [cfg["lr"], cfg["final_lr"]],
         "seed": cfg["seed"],
+        "ema_decay": cfg.get("ema_decay", 0.0),
         "final_loss": train_rows[-1]["loss"] if train_rows else None,
         "validation": val,
         "median_samples_per_s": float(np.median([r["samples_per_s"] for r in train_rows[1:]])),
@@ -44,8 +46,11 @@ def data_record(root: Path) -> dict:
 def main(work: Path, dest: Path) -> None:
     finetune = work / "finetune"
     dest.mkdir(parents=True, exist_ok=True)
-    for name in ("config.json", "model.safetensors"):
-        shutil.copy2(finetune / name, dest / name)
+    shutil.copy2(finetune / "config.json", dest / "config.json")
+    weights = finetune / "ema.safetensors"
+    if not weights.is_file():
+        weights = finetune / "model.safetensors"
+    shutil.copy2(weights, dest / "model.safetensors")
     shutil.copytree(finetune / "vae", dest / "vae", dirs_exist_ok=True)
     data = {k: data_record(work / k) for k in ("objects", "scenes", "val-objects", "val-scenes")}
     all_families = set(data["val-objects"]["families"])

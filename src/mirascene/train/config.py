@@ -47,8 +47,8 @@ class TrainConfig:
     condition_dropout: float = 0.1
     """Probability that a sample's geometry conditions are zeroed (classifier-free guidance)."""
     ema_decay: float = 0.0
-    """Decay of an exponential moving average of the weights, saved as ema.safetensors (0: no
-    EMA)."""
+    """Decay of an exponential moving average of the weights, saved as ema.safetensors and
+    used by validation (0: no EMA)."""
     bf16: bool = True
     """bfloat16 autocast of the forward pass on CUDA; CPU always runs float32."""
     log_every: int = 100
@@ -62,7 +62,13 @@ class TrainConfig:
     checkpoint_every: int = 5_000
     """Steps between checkpoints of the run directory (one is always written at the end)."""
     num_workers: int = 0
-    """DataLoader worker processes per training process."""
+    """DataLoader worker processes per training process (ignored with ``preload``)."""
+    preload: bool = False
+    """Read the training data into memory once and, for the co-generation stages, encode its
+    latents with the frozen VAE once (:mod:`mirascene.train.preload`); ``False`` reads and
+    encodes every batch at every step (same batches, same losses, slower)."""
+    fused_optimizer: bool = True
+    """AdamW's fused kernel (one call for all parameters) instead of its per-parameter loop."""
     seed: int = 0
     """Seed of the initial weights, the data order and every noise draw."""
 
@@ -89,7 +95,8 @@ class TrainConfig:
 def train_preset(name: str = "paper", stage: str = "pretrain", layout: str = "ccm") -> TrainConfig:
     """``paper`` or ``tiny`` for one stage. Fine-tuning decays the learning rate linearly from
     1e-4 to 5e-5 (paper); its length is not given in the paper, we use 20K steps. ``tiny``: 2000
-    steps of batch 4, validation and checkpoints every 500, 10 sampling steps."""
+    steps of batch 4, validation and checkpoints every 500, 10 sampling steps, the data preloaded
+    into memory."""
     _check_preset(name)
     final_lr = 5e-5 if stage == "finetune" else 1e-4
     if name == "tiny":
@@ -103,6 +110,7 @@ def train_preset(name: str = "paper", stage: str = "pretrain", layout: str = "cc
             val_samples=4,
             val_sampling_steps=10,
             checkpoint_every=500,
+            preload=True,
         )
     steps = 20_000 if stage == "finetune" else 100_000
     return TrainConfig(stage=stage, layout=layout, steps=steps, final_lr=final_lr)

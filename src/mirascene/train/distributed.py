@@ -66,9 +66,36 @@ def mean_over_world(value: torch.Tensor, world: World) -> torch.Tensor:
     return v / world.size
 
 
+def split_range(count: int, world: World) -> range:
+    """This process's contiguous block of ``range(count)`` (blocks of ``ceil(count / size)``)."""
+    per = -(-count // world.size)
+    return range(min(world.rank * per, count), min((world.rank + 1) * per, count))
+
+
+def gather_blocks(block: torch.Tensor, count: int, world: World) -> torch.Tensor:
+    """Every process's :func:`split_range` block of a ``(count, ...)`` tensor, concatenated in
+    rank order (the block itself in a world of one)."""
+    if not world.distributed:
+        return block
+    per = -(-count // world.size)
+    padded = block.new_zeros((per, *block.shape[1:]))
+    padded[: len(block)] = block
+    parts = [torch.empty_like(padded) for _ in range(world.size)]
+    dist.all_gather(parts, padded.to(world.device))
+    return torch.cat(parts)[:count].to(block.device)
+
+
 def barrier(world: World) -> None:
     if world.distributed:
         dist.barrier()
 
 
-__all__ = ["World", "barrier", "close_world", "init_world", "mean_over_world"]
+__all__ = [
+    "World",
+    "barrier",
+    "close_world",
+    "gather_blocks",
+    "init_world",
+    "mean_over_world",
+    "split_range",
+]

@@ -1,6 +1,7 @@
 """The training loop, one function read top to bottom (:func:`train`).
 
     world -> data (seeded, sharded, resumable order) -> model (+ frozen VAE) -> DDP ->
+    [preload: samples in memory, latents encoded once] ->
     AdamW over trainable parameters -> linear LR schedule -> optional EMA -> resume ->
     per step: forward (vae_loss | flow_loss), backward, clip, step, schedule, EMA ->
     log (tqdm, metrics.jsonl, TensorBoard) / validate / checkpoint (rank 0)
@@ -38,7 +39,8 @@ from mirascene.train.config import TrainConfig
 from mirascene.train.data import build_loader, check_sizes
 from mirascene.train.distributed import barrier, close_world, init_world, mean_over_world
 from mirascene.train.metrics import MetricsLog
-from mirascene.train.validate import Validation, validate_cogen, validate_vae
+from mirascene.train.preload import Preloaded, stage_keys
+from mirascene.train.validate import Validation, fit_mean_shape, validate_cogen, validate_vae
 
 
 @dataclass(frozen=True)
@@ -157,8 +159,9 @@ def train(
         data: training and validation data.
         out: the run directory (:mod:`mirascene.train.checkpoint`).
         resume: continue the run in ``out`` from its checkpoint.
-        init: a run (or model folder) whose ``model.safetensors`` initialises the model (e.g.
-            the pretrain run of a fine-tune); its ``vae/`` is the default VAE.
+        init: a run (or model folder) whose ``ema.safetensors`` (if it kept an EMA) or else
+            ``model.safetensors`` initialises the model (e.g. the pretrain run of a fine-tune);
+            its ``vae/`` is the default VAE.
         vae_source: the VAE of a co-generation stage (a ``vae`` run or VAE folder).
         stop_at: stop (with a checkpoint) after this step, as an interrupted run would.
         device: ``cpu`` or ``cuda``; default CUDA when available.
@@ -188,7 +191,7 @@ def train(
         loader, sampler = build_loader(
             dataset, world, config.batch_size, config.seed, config.num_workers
         )
-        val_batch = None
+        val_batch, mean_shape = None, None
         if world.main:
             val_set = SampleDataset(data.val or data.train, data.val_families, (), cube)
             check_sizes(val_set, model_config, data.val or data.train)
@@ -196,6 +199,9 @@ def train(
             if n_val > 0:
                 items = [val_set[i] for i in range(n_val)]
                 val_batch = {k: v.to(world.device) for k, v in default_collate(items).items()}
+                # the occupancy peer: the mean shape of (up to 256 of) the training samples
+                train_occ = [dataset[i]["occupancy"] for i in range(min(len(dataset), 256))]
+                mean_shape = fit_mean_shape(torch.stack(train_occ)).occupancy.to(world.device)
 
         # --- model: the VAE itself (stage vae) or the co-generation model over a frozen VAE
         vae = None
@@ -211,9 +217,22 @@ def train(
                 model_config.flow, condition_dropout=config.condition_dropout
             )
             objective = FlowObjective(model, flow)
-        if init is not None and not resume:
-            ckpt.load_model_weights(model, Path(init) / ckpt.WEIGHTS)
+        if init is not None and not resume:  # the init run's EMA weights when it kept them
+            weights = Path(init) / ckpt.EMA
+            ckpt.load_model_weights(
+                model, weights if weights.is_file() else Path(init) / ckpt.WEIGHTS
+            )
         model.to(world.device)
+        memory = None
+        if config.preload:
+            memory = Preloaded(
+                dataset,
+                stage_keys(config.stage, config.layout),
+                model_config.encoder.image_size if vae is not None else None,
+                vae,
+                progress=progress and world.main,
+                world=world,
+            )
         ema = None
         if config.ema_decay > 0:
             ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
@@ -230,7 +249,9 @@ def train(
             {"params": [p for p in params if p.dim() >= 2], "weight_decay": config.weight_decay},
             {"params": [p for p in params if p.dim() < 2], "weight_decay": 0.0},
         ]
-        optimizer = torch.optim.AdamW(groups, lr=config.lr, betas=tuple(config.betas))
+        optimizer = torch.optim.AdamW(
+            groups, lr=config.lr, betas=tuple(config.betas), fused=config.fused_optimizer or None
+        )
         scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(config, s))
         step, epoch, position = 0, 0, 0
         if state is not None:
@@ -275,12 +296,23 @@ def train(
             if val_batch is None:
                 return None
             model.eval()  # float32 (no autocast): the sampler integrates 10s of steps
+            live = None
+            if ema is not None:  # validate the EMA weights, the ones a checkpoint ships
+                live = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                model.load_state_dict(ema)
             if vae is None:
-                result = validate_vae(model, val_batch)
+                result = validate_vae(model, val_batch, mean_shape=mean_shape)
             else:
                 result = validate_cogen(
-                    model, vae, val_batch, config.val_sampling_steps, config.seed
+                    model,
+                    vae,
+                    val_batch,
+                    config.val_sampling_steps,
+                    config.seed,
+                    mean_shape=mean_shape,
                 )
+            if live is not None:
+                model.load_state_dict(live)
             model.train()
             return result
 
@@ -288,12 +320,16 @@ def train(
         model.train()
         while step < stop:
             sampler.set_epoch(epoch, position)
-            for batch in loader:
+            if memory is None:
+                batches = loader
+            else:
+                batches = memory.batches(iter(sampler), config.batch_size, world.device)
+            for batch in batches:
                 batch = {k: v.to(world.device, non_blocking=True) for k, v in batch.items()}
                 generator.manual_seed(step_seed(config.seed, world.rank, step))
                 with torch.autocast("cuda", torch.bfloat16, enabled=cuda_bf16):
-                    latent = None
-                    if vae is not None:
+                    latent = batch.get("latent")
+                    if vae is not None and latent is None:
                         with torch.no_grad():
                             latent = vae.encode(batch["occupancy"]).mean.float()
                     losses = objective(batch, latent, generator)
