@@ -10,10 +10,12 @@ Each scene is then evaluated twice with the default sample counts (20480 per obj
 2. ``open3d``: the same protocol with its two alignment primitives built on Open3D's
    ``registration_icp`` (``TransformationEstimationPointToPoint`` for the seed, coarse and
    ICP-Rot fits, ``TransformationEstimationPointToPlane(TukeyLoss)`` for the fine stage) and
-   Open3D's voxel downsampling; the yaw pre-score and the normalisations are shared.
+   Open3D's voxel downsampling; the yaw pre-score, the yaw seeds (turns about the joint box
+   centre) and the normalisations are shared.
 
-Reported: seconds per scene of each, and per metric the largest absolute difference over all
-objects, checked against the tolerances in ``TOLERANCE``. Writes
+Reported: seconds per scene of each (and their ratio), the objects placed (all of them: these
+predictions have no failures), and per metric the largest absolute difference over all objects,
+checked against the tolerances in ``TOLERANCE``. Writes
 ``benchmarks/results/evaluate.json`` and prints Markdown tables.
 
     python benchmarks/evaluate.py [--scenes 3] [--objects 10] [--threads 1]
@@ -64,9 +66,11 @@ TOLERANCE = {
     "add_s": 0.0,
 }
 """Largest allowed ``|ours - open3d|`` per object (ICP-Rot in degrees). Point-to-point ICP
-agrees to rounding (ICP-Rot), the point-to-plane stage to ~1e-7 per fit; the robust ICP's fine
-stage may stop at slightly different points of a flat objective on poor fits (CD 2e-4 is 0.3%
-of such an object's CD). ADD-S and 2D-IoU use no ICP and must be identical."""
+agrees to rounding (ICP-Rot), and so does a point-to-plane step (both compose its rotation as
+Euler Z-Y-X); the robust ICP's fine stage may still stop at slightly different points of a
+flat objective on poor fits (CD 2e-4 is 0.3% of such an object's CD; with the exponential map
+one object of CD 0.076 once differed by 5.3e-4). ADD-S and 2D-IoU use no ICP and must be
+identical."""
 
 
 def make_scenes(count: int, objects: int, seed: int):
@@ -116,11 +120,12 @@ def open3d_robust_icp(source, target, up, target_normals, config: RobustIcpConfi
     crit = lambda n: reg.ICPConvergenceCriteria(cfg.tolerance, cfg.tolerance, n)
     score = lambda r: r.inlier_rmse + vox * (1 - r.fitness)
 
-    inits = []
+    inits = []  # about the joint box centre, the origin here ("centroid": onto the centroid)
     for a in 2 * np.pi * np.arange(cfg.yaw_candidates) / cfg.yaw_candidates:
         m = np.eye(4)
         m[:3, :3] = axis_angle_to_matrix(up * a)
-        m[:3, 3] = dst.mean(0) - m[:3, :3] @ src.mean(0)
+        if cfg.yaw_pivot == "centroid":
+            m[:3, 3] = dst.mean(0) - m[:3, :3] @ src.mean(0)
         inits.append(m)
     moved = [src @ m[:3, :3].T + m[:3, 3] for m in inits]
     ranks = np.argsort([trimmed_chamfer(x, dst, cfg.trim, cfg.prescore_points) for x in moved])
@@ -222,6 +227,16 @@ def main() -> None:
         "emd_samples": config.emd_samples,
         "image": [518, 518],
         "seconds_per_scene": timing,
+        "ratio_ours_over_open3d": timing["ours"]["mean_s"] / timing["open3d"]["mean_s"],
+        "at_cap": {  # placed objects clipped at a cap (EvaluationConfig.clip_to_caps)
+            m: sum(getattr(o, m) >= cap for r in results["ours"] for o in r.objects if o.placed)
+            for m, cap in config.worst().items()
+            if m not in ("fscore", "iou_3d", "iou_2d")
+        },
+        "placed": {
+            k: f"{sum(r.placed for r in v)}/{sum(len(r.objects) for r in v)}"
+            for k, v in results.items()
+        },
         "metrics": diff,
         "agree": all(
             v["within_tolerance"] == 1.0 and v["nan_mismatch"] == 0 for v in diff.values()
@@ -240,7 +255,10 @@ def main() -> None:
             f"| {m} | {v['mean_ours']:.5g} | {v['mean_open3d']:.5g} | {v['max_abs_diff']:.2e} "
             f"| {v['tolerance']:g} | {100 * v['within_tolerance']:.0f}% |"
         )
-    print(f"\nagree: {result['agree']}; wrote {ARGS.out}")
+    ratio, placed = result["ratio_ours_over_open3d"], result["placed"]["ours"]
+    print(f"\nratio ours / open3d: {ratio:.2f}; objects placed: {placed}")
+    print(f"placed objects at a cap (ours): {result['at_cap']}")
+    print(f"agree: {result['agree']}; wrote {ARGS.out}")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """``mira-scene evaluate`` end to end on two generated tiny cases: CSV, JSON and the Markdown
-table in the paper's column order; shards that add up to the whole run; error rows."""
+table in the paper's column order with the placed column; shards that add up to the whole run;
+failed objects scored in their scene; error rows only for unreadable input."""
 
 import argparse
 import csv
@@ -54,7 +55,8 @@ def test_writes_csv_json_and_the_paper_table(data):
     out = root / "out"
     assert _run("--gt", str(gt), "--pred", str(pred), "--out", str(out), "--quiet") == 0
     scenes = _rows(out / "scenes.csv")
-    assert list(scenes[0])[:9] == ["scene", "objects", *COLUMNS]
+    assert list(scenes[0])[:10] == ["scene", "objects", "placed", *COLUMNS]
+    assert all(r["placed"] == r["objects"] for r in scenes)
     assert [r["scene"] for r in scenes] == [c.name for c in find_cases(gt)]
     same = scenes[1]  # the identical prediction
     assert float(same["cd"]) < 1e-20 and float(same["fscore"]) == 1.0
@@ -65,13 +67,16 @@ def test_writes_csv_json_and_the_paper_table(data):
     assert len(objects) == sum(int(r["objects"]) for r in scenes)
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["columns"] == COLUMNS and doc["summary"]["scenes"] == 2
+    assert doc["summary"]["placed"] == doc["summary"]["objects"] == len(objects)
+    assert doc["settings"]["cap_cd"] == 2.0 and doc["settings"]["cap_icp_rot"] == 180.0
     for m in COLUMNS:  # scenes weigh equally
         mean = np.mean([float(r[m]) for r in scenes])
         assert doc["summary"]["means"][m] == pytest.approx(mean)
     table = (out / "metrics.md").read_text().splitlines()
     header = [c.strip() for c in table[0].strip("|").split("|")]
-    assert header == ["Scene", "Objects", *PAPER_ORDER]
-    assert table[-1].startswith("| **Mean (2 scenes)**")
+    assert header == ["Scene", "Placed", *PAPER_ORDER]
+    n = len(objects)
+    assert table[-1].startswith(f"| **Mean (2 scenes)** | {n}/{n} |")
 
 
 def test_shards_add_up_to_the_whole_run(data):
@@ -89,22 +94,58 @@ def test_shards_add_up_to_the_whole_run(data):
     assert (whole / "metrics.md").read_text() == (parts / "metrics.md").read_text()
 
 
-def test_a_broken_scene_is_an_error_row_and_the_others_go_on(data, tmp_path):
+def test_a_failed_object_is_scored_and_only_bad_input_is_an_error_row(data, tmp_path):
     gt, pred, _ = data
     names = [c.name for c in find_cases(gt)]
-    broken = tmp_path / "pred"
-    kept = read_case(gt / names[0]).objects[:-1]
-    write_scene_glb(broken / names[0] / "scene.glb", [o.mesh for o in kept], [o.pose for o in kept])
-    (broken / names[1]).mkdir(parents=True)
-    (broken / names[1] / "scene.glb").write_bytes((pred / names[1] / "scene.glb").read_bytes())
+    objs = read_case(gt / names[0]).objects
+    n = len(objs)
+    failed = tmp_path / "pred"  # case 0: its last object failed (not in scene.glb)
+    glb = failed / names[0] / "scene.glb"
+    write_scene_glb(glb, [o.mesh for o in objs[:-1]], [o.pose for o in objs[:-1]])
+    poses = {f"object_{k:03d}": {"status": "ok" if k < n - 1 else "failed"} for k in range(n)}
+    (glb.parent / "poses.json").write_text(json.dumps(poses))
+    (failed / names[1]).mkdir(parents=True)
+    (failed / names[1] / "scene.glb").write_bytes((pred / names[1] / "scene.glb").read_bytes())
     out = tmp_path / "out"
-    assert _run("--gt", str(gt), "--pred", str(broken), "--out", str(out), "--quiet") == 0
+    assert _run("--gt", str(gt), "--pred", str(failed), "--out", str(out), "--quiet") == 0
     rows = {r["scene"]: r for r in _rows(out / "scenes.csv")}
-    assert rows[names[0]]["error"].startswith("object count mismatch")
-    assert rows[names[0]]["cd"] == "" and rows[names[1]]["error"] == ""
+    assert rows[names[0]]["error"] == "" and rows[names[1]]["error"] == ""
+    assert (rows[names[0]]["placed"], rows[names[0]]["objects"]) == (str(n - 1), str(n))
+    assert float(rows[names[0]]["fscore"]) == pytest.approx((n - 1) / n)  # exact but one
+    objects = [r for r in _rows(out / "objects.csv") if r["scene"] == names[0]]
+    assert [r["placed"] for r in objects] == ["1"] * (n - 1) + ["0"]
+    assert (objects[-1]["status"], float(objects[-1]["cd"])) == ("failed", 2.0)
+    doc = json.loads((out / "metrics.json").read_text())
+    m = len(read_case(gt / names[1]).objects)
+    assert (doc["summary"]["scenes"], doc["summary"]["placed"]) == (2, n - 1 + m)
+    table = (out / "metrics.md").read_text()
+    assert f"| {names[0]} | {n - 1}/{n} |" in table and "Mean (2 scenes)" in table
+    assert f"| {n - 1 + m}/{n + m} |" in table and "Not evaluated" not in table
+    # an unreadable scene.glb is an error row, and the other scene goes on
+    glb.write_bytes(b"not a glb")
+    out = tmp_path / "broken"
+    assert _run("--gt", str(gt), "--pred", str(failed), "--out", str(out), "--quiet") == 0
+    rows = {r["scene"]: r for r in _rows(out / "scenes.csv")}
+    assert "scene.glb" in rows[names[0]]["error"] and rows[names[0]]["cd"] == ""
     assert float(rows[names[1]]["fscore"]) == 1.0
     table = (out / "metrics.md").read_text()
-    assert "Mean (1 scenes)" in table and f"`{names[0]}`: object count mismatch" in table
+    assert "Mean (1 scenes)" in table and f"`{names[0]}`: " in table
     missing = tmp_path / "missing"
     _run("--gt", str(gt), "--pred", str(tmp_path / "nothing"), "--out", str(missing), "--quiet")
     assert all("missing prediction" in r["error"] for r in _rows(missing / "scenes.csv"))
+
+
+def test_markdown_table_keeps_its_signature():
+    """The demo imports ``markdown_table(results, summary, tau)`` and ``format_metric``."""
+    from mirascene.evaluate.protocol import ObjectResult, SceneResult, summarize
+
+    def obj(k, placed):
+        v = (0.01, 0.9, 0.1, 0.8, 2.0, 0.7, 0.05) if placed else (2.0, 0, 1.0, 0, 180.0, 0, 1.0)
+        return ObjectResult(k, f"object_{k:03d}", *v, placed=placed)
+
+    results = [SceneResult("a", 0, (obj(0, True), obj(1, False))), SceneResult("b", 1, error="x")]
+    table = evaluate.markdown_table(results, summarize(results), 0.1).splitlines()
+    assert table[2] == "| a | 1/2 | 1.0050 | 0.4500 | 0.5500 | 0.4000 | 91.00 | 0.3500 | 0.5250 |"
+    assert table[3].startswith("| **Mean (1 scenes)** | 1/2 | **1.0050** |")
+    assert evaluate.format_metric("icp_rot", 91.0) == "91.00"
+    assert evaluate.format_metric("cd", float("nan")) == "–"

@@ -6,6 +6,7 @@ import pytest
 import trimesh
 
 from mirascene.evaluate.icp import (
+    RobustIcpConfig,
     estimate_normals,
     icp_point_to_plane,
     icp_point_to_point,
@@ -101,10 +102,9 @@ def test_icp_matches_open3d(plane):
         ps, pd, 0.1, init, est, reg.ICPConvergenceCriteria(max_iteration=30)
     )
     t = np.asarray(theirs.transformation)
-    # same correspondences, same update; only the point-to-plane rotation parametrisation
-    # differs (Open3D: Euler angles, here: the exponential map), at second order per step
-    assert np.degrees(rotation_angle(ours.rotation, t[:3, :3])) < 1e-4
-    np.testing.assert_allclose(ours.translation, t[:3, 3], atol=1e-6)
+    # same correspondences, same update, composed the same way (Euler Z-Y-X): equal to rounding
+    assert np.degrees(rotation_angle(ours.rotation, t[:3, :3])) < 1e-6
+    np.testing.assert_allclose(ours.translation, t[:3, 3], atol=1e-9)
     assert ours.fitness == pytest.approx(theirs.fitness, abs=1e-9)
     assert ours.inlier_rmse == pytest.approx(theirs.inlier_rmse, rel=1e-6)
 
@@ -145,3 +145,29 @@ def test_robust_icp_is_scale_free():
     a, b = robust_icp(src, gt), robust_icp(10 * src, 10 * gt)
     np.testing.assert_allclose(a.transform.rotation, b.transform.rotation, atol=1e-9)
     np.testing.assert_allclose(10 * a.transform.translation, b.transform.translation, atol=1e-7)
+
+
+@pytest.mark.parametrize("yaw", [90.0, 225.0])
+def test_yaw_seeds_turn_about_the_joint_box_centre(yaw):
+    """A prediction that over-samples one arm of the L (a doubled part) and is turned by
+    ``yaw`` about the target's box centre: the box centres correspond, the centroids do not.
+    Seeds moved onto the target centroid start every yaw off by that offset and end a quarter
+    turn wrong; seeds turning about the joint box centre (the release's) recover the planted
+    rotation and put every point back where it belongs."""
+    mesh = _l_shape()
+    arm = trimesh.creation.box((0.3, 0.6, 0.3))
+    arm.apply_translation((0.35, 0.45, 0.0))  # the L's second part
+    gt = _samples(mesh, 4000, 1)
+    dense = np.concatenate([_samples(mesh, 4000, 3).points, _samples(arm, 8000, 2).points])
+    centre = (gt.points.min(0) + gt.points.max(0)) / 2
+    rot = rotation_z(np.deg2rad(yaw))
+    src = (dense - centre) @ rot.T + centre  # so that target = rot^T (src - centre) + centre
+    errors = {}
+    for pivot in ("box", "centroid"):
+        cfg = RobustIcpConfig(yaw_pivot=pivot)
+        res = robust_icp(src, gt.points, up=[0, 0, 1], target_normals=gt.normals, config=cfg)
+        errors[pivot] = np.degrees(rotation_angle(res.transform.rotation, rot.T))
+        if pivot == "box":
+            np.testing.assert_allclose(res.transform.apply(src), dense, atol=5e-3)
+    assert errors["box"] < 0.5
+    assert errors["centroid"] > 45  # the shape does tell the two seedings apart

@@ -1,71 +1,32 @@
 """The protocol on whole scenes: identical scenes are perfect, known perturbations give known
-values, a globally moved scene keeps its layout score, yawed objects are recovered, and broken
-scenes become error rows."""
+values, a globally moved scene keeps its layout score, yawed objects are recovered, failed
+objects are scored at the caps (never dropping their scene), and only unreadable input becomes
+an error row."""
+
+import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import trimesh
 
-from mirascene.assets import AssetLibrary
-from mirascene.config import data_preset
-from mirascene.data.cases import find_cases, read_case
-from mirascene.data.generate import generate
 from mirascene.evaluate.metrics import sample_surface
 from mirascene.evaluate.protocol import (
+    HIGHER_IS_BETTER,
+    METRICS,
     EvaluationConfig,
     ObjectResult,
     SceneResult,
     evaluate_case,
-    evaluate_correspondence,
     evaluate_scene,
     evaluation_frame,
     summarize,
 )
 from mirascene.export import SceneObject, write_scene_glb
 from mirascene.geometry.transforms import rotation_z
-from mirascene.render import render
-from mirascene.render.environment import level_camera_pose
-from mirascene.types import PinholeCamera, PosedObject, Sim3
+from mirascene.types import PinholeCamera, Sim3
 
 FAST = EvaluationConfig(samples=2048, emd_samples=256)
-
-
-@pytest.fixture(scope="module")
-def case_dirs(tmp_path_factory):
-    out = tmp_path_factory.mktemp("eval_scenes")
-    library = AssetLibrary(sources=("procedural",))
-    generate("scenes", out, 2, data_preset("tiny"), library, progress=False)
-    return find_cases(out / "cases")
-
-
-@pytest.fixture(scope="module")
-def cases(case_dirs):
-    return [read_case(c) for c in case_dirs]
-
-
-def _l_shape() -> trimesh.Trimesh:
-    """An asymmetric canonical object inside [-0.5, 0.5]^3."""
-    sizes = [(0.9, 0.25, 0.25), (0.25, 0.5, 0.25), (0.2, 0.2, 0.5)]
-    parts = [trimesh.creation.box(size) for size in sizes]
-    parts[1].apply_translation((0.3, 0.35, 0.0))
-    parts[2].apply_translation((-0.35, 0.0, 0.3))
-    return trimesh.util.concatenate(parts)
-
-
-@pytest.fixture(scope="module")
-def own_scene():
-    """An L-shape and a sphere on a Z-up world floor under a level camera (pitch 0.3)."""
-    w2c = level_camera_pose(1.5, 0.3).matrix
-    world = [
-        Sim3(0.8, rotation_z(0.4), np.array([-0.5, 3.0, 0.5])),
-        Sim3(0.6, np.eye(3), np.array([0.6, 3.5, 0.3])),
-    ]
-    meshes = [_l_shape(), trimesh.creation.icosphere(3, radius=0.5)]
-    objects = [
-        SceneObject(f"object_{k:03d}", m, Sim3.from_matrix(w2c @ p.matrix))
-        for k, (m, p) in enumerate(zip(meshes, world))
-    ]
-    return objects, PinholeCamera.from_fov(np.deg2rad(60), 128, 128), np.linalg.inv(w2c)
 
 
 def _moved(objects, c2w, world_motion, which=None):
@@ -180,15 +141,100 @@ def test_globally_moved_scene_keeps_its_layout(cases, yaw):
         assert single.mean("iou_3d") < 0.9
 
 
-def test_object_count_mismatch_is_an_error_row(cases, case_dirs, tmp_path):
+def _perturbed(objects, c2w):
+    """Every object scaled by 1.04 about the world origin and shifted: imperfect, all placed."""
+    return _moved(objects, c2w, _about(np.zeros(3), rotation_z(0.05), 1.04, (0.03, -0.02, 0)))
+
+
+def _better(metric, a, b) -> bool:
+    return a > b if metric in HIGHER_IS_BETTER else a < b
+
+
+def test_a_failed_object_gets_the_caps_and_lowers_its_scene(cases):
+    case = cases[0]
+    n = case.num_objects
+    pred = _perturbed(case.objects, case.c2w)
+    full = evaluate_scene(pred, case.objects, case.camera, case.c2w, config=FAST)
+    failed = evaluate_scene(pred[1:], case.objects, case.camera, case.c2w, config=FAST)
+    assert (full.placed, failed.placed, len(failed.objects)) == (n, n - 1, n)
+    lost, worst = failed.objects[0], FAST.worst()
+    assert not lost.placed and lost.status == "missing" and lost.alignment == "missing"
+    assert {m: getattr(lost, m) for m in METRICS} == worst
+    assert worst == {"cd": 2.0, "fscore": 0, "emd": 1.0, "iou_3d": 0, "icp_rot": 180.0,
+                     "iou_2d": 0, "add_s": 1.0}  # fmt: skip
+    for m in METRICS:
+        assert _better(m, full.mean(m), failed.mean(m)), m  # strictly worse with a failure
+        if m != "iou_3d":  # per-object metrics: the others do not change, the mean is exact
+            kept = [getattr(o, m) for o in full.objects[1:]]
+            assert [getattr(o, m) for o in failed.objects[1:]] == kept
+            assert failed.mean(m) == pytest.approx((worst[m] + sum(kept)) / n, rel=1e-12)
+    s = summarize([full, failed])
+    assert (s.scenes, s.errors, s.objects, s.placed) == (2, 0, 2 * n, 2 * n - 1)
+    for m in METRICS:
+        assert s.means[m] == pytest.approx((full.mean(m) + failed.mean(m)) / 2, rel=1e-12)
+
+
+def test_nothing_placed_is_a_scene_of_caps(cases):
+    case = cases[0]
+    r = evaluate_scene([], case.objects, case.camera, case.c2w, config=FAST)
+    assert r.error is None and r.placed == 0 and r.layout is None
+    assert r.means() == FAST.worst()
+
+
+def test_placed_values_are_clipped_at_the_caps(own_scene):
+    objects, cam, c2w = own_scene
+    far = _moved(objects, c2w, _about(np.zeros(3), shift=(0, 0, 5.0)), which={1})
+    cfg = EvaluationConfig(samples=2048, emd_samples=256, layout_alignment=False)
+    raw = evaluate_scene(far, objects, cam, c2w, config=replace(cfg, clip_to_caps=False))
+    clipped = evaluate_scene(far, objects, cam, c2w, config=cfg)
+    r = 0.6 * 0.5  # the sphere's radius: each point misses by ~ 5 - r, the diameter is 2 r
+    assert raw.objects[1].add_s == pytest.approx((5.0 - r) / (2 * r), rel=0.01)  # > the cap
+    assert clipped.objects[1].add_s == cfg.cap_add_s and clipped.objects[1].placed
+    assert clipped.objects[0] == raw.objects[0]  # a good object is below every cap
+
+
+def test_shuffled_predictions_are_paired_by_id(cases):
+    case = cases[1]
+    order = np.random.default_rng(0).permutation(case.num_objects)
+    shuffled = [case.objects[k] for k in order[::-1]]
+    r = evaluate_scene(shuffled, case.objects, case.camera, case.c2w, config=FAST)
+    assert r.placed == case.num_objects
+    assert all(o.fscore == 1.0 and o.add_s == 0.0 and o.iou_2d == 1.0 for o in r.objects)
+    stray = SceneObject("object_099", case.objects[0].mesh, case.objects[0].pose)
+    with pytest.raises(ValueError, match=r"ids \[99\] are not in the ground truth"):
+        evaluate_scene([stray], case.objects, config=FAST)
+
+
+def test_cases_with_failed_objects_are_scored_and_bad_input_is_an_error_row(
+    cases, case_dirs, tmp_path
+):
     case, case_dir = cases[0], case_dirs[0]
-    with pytest.raises(ValueError, match="object count mismatch"):
-        evaluate_scene(case.objects[:-1], case.objects, config=FAST)
-    glb = tmp_path / "scene.glb"
-    write_scene_glb(glb, [o.mesh for o in case.objects[:-1]], [o.pose for o in case.objects[:-1]])
+    n, objs = case.num_objects, case.objects
+    glb = tmp_path / "a" / "scene.glb"  # the last object left out, as a failed fit is
+    write_scene_glb(glb, [o.mesh for o in objs[:-1]], [o.pose for o in objs[:-1]])
     r = evaluate_case(case_dir, glb, config=FAST)
-    assert r.error.startswith("object count mismatch") and r.objects == ()
+    assert r.error is None and r.placed == n - 1 and r.objects[-1].status == "missing"
+    assert r.objects[0].fscore == 1.0 and r.objects[-1].cd == FAST.cap_cd
+    # every node there, object 1 marked failed in poses.json: it counts as failed
+    glb = tmp_path / "b" / "scene.glb"
+    write_scene_glb(glb, [o.mesh for o in objs], [o.pose for o in objs])
+    poses = {f"object_{k:03d}": {"status": "failed" if k == 1 else "ok"} for k in range(n)}
+    (glb.parent / "poses.json").write_text(json.dumps(poses))
+    r = evaluate_case(case_dir, glb, config=FAST)
+    assert r.placed == n - 1 and not r.objects[1].placed and r.objects[1].status == "failed"
+    # no scene.glb, every object failed (reconstruct writes none then): all at the caps
+    (tmp_path / "c").mkdir()
+    fails = {f"object_{k:03d}": {"status": "insufficient"} for k in range(n)}
+    (tmp_path / "c" / "poses.json").write_text(json.dumps(fails))
+    r = evaluate_case(case_dir, tmp_path / "c" / "scene.glb", config=FAST)
+    assert r.error is None and r.placed == 0 and r.means() == FAST.worst()
+    # unreadable or absent input: error rows
     assert "missing prediction" in evaluate_case(case_dir, tmp_path / "none.glb").error
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "scene.glb").write_bytes(b"not a glb")
+    assert "scene.glb" in evaluate_case(case_dir, tmp_path / "d" / "scene.glb").error
+    (tmp_path / "c" / "poses.json").write_text("{")
+    assert "poses.json: unreadable" in evaluate_case(case_dir, tmp_path / "c" / "x.glb").error
 
 
 def test_samples_are_seeded_per_scene_and_object(cases):
@@ -229,19 +275,3 @@ def test_summary_weighs_scenes_equally_and_round_trips():
     assert back.name == "a" and np.isnan(back.objects[0].icp_rot)
     none_nan = {**a.to_dict(), "objects": [{**a.to_dict()["objects"][0], "icp_rot": None}]}
     assert np.isnan(SceneResult.from_dict(none_nan).objects[0].icp_rot)
-
-
-def test_correspondence_settings(own_scene):
-    objects, cam, _ = own_scene
-    gt_render = render([PosedObject(o.mesh, o.pose) for o in objects], cam)
-    same = evaluate_correspondence(objects, objects, cam, gt_render.ccm, gt_render.ccm_valid)
-    for r in same:
-        assert r.iou_2d == 1.0 and r.mesh_gt.chamfer == 0.0 and r.mesh_gt.f_scores == (1.0, 1.0)
-        assert r.ccm_gt.chamfer < 1e-6 and r.ccm_gt.f_at(0.01) == 1.0  # float32 CCM
-        assert r.ccm_mesh.chamfer < 1e-6
-    shift = lambda p: Sim3(p.scale, p.rotation, p.translation + [0.05, 0, 0])
-    moved = [SceneObject(o.name, o.mesh, shift(o.pose)) for o in objects]
-    res = evaluate_correspondence(moved, objects, cam, gt_render.ccm, gt_render.ccm_valid)
-    for r in res:
-        assert r.mesh_gt.chamfer > 0.01 and r.iou_2d < 1 and r.ccm_gt.chamfer > 0.01
-    assert evaluate_correspondence(objects, objects, cam)[0].ccm_gt is None

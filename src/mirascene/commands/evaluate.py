@@ -4,13 +4,16 @@ mira-scene evaluate --pred DIR --gt DIR --out DIR [--shard i/n] [--samples N] [.
 
 ``--gt`` holds case folders (``CASE/gt/scene_camera.glb``, ``CASE/gt/camera.json``); ``--pred``
 one folder per case with the same name holding ``scene.glb`` (``--pred-file``), as
-``mira-scene reconstruct`` writes it. Each scene's result is written to
-``OUT/scenes/<case>.json`` as soon as it is done; the tables are then rebuilt from every record
-under ``OUT/scenes`` that matches the settings, so that after all shards of a sharded run
+``mira-scene reconstruct`` writes it, with its ``poses.json``. Every ground-truth object is
+scored: an object the prediction lacks (failed, not in ``scene.glb``, or marked failed in
+``poses.json``) gets the worst-case values (docs/metrics.md) and the tables say how many were
+placed; only an unreadable or missing prediction is an error row. Each scene's result is
+written to ``OUT/scenes/<case>.json`` as soon as it is done; the tables are then rebuilt from
+every record under ``OUT/scenes`` that matches the settings, so that after all shards of a run
 (``--shard i/n``, item ``j`` for ``j mod n = i``) have finished, running any of them again with
 ``--collect`` writes the complete tables:
 
-    OUT/objects.csv   one row per object        OUT/metrics.json  settings, summary, all rows
+    OUT/objects.csv   one row per GT object     OUT/metrics.json  settings, summary, all rows
     OUT/scenes.csv    one row per scene         OUT/metrics.md    the paper's table
 """
 
@@ -130,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
     summary = summarize(results)
     _write_tables(out, results, summary, settings, config.fscore_threshold)
     print(
-        f"wrote {out / 'metrics.md'}: {summary.scenes} scenes evaluated, {summary.errors} errors, "
+        f"wrote {out / 'metrics.md'}: {summary.scenes} scenes evaluated "
+        f"({summary.placed}/{summary.objects} objects placed), {summary.errors} errors, "
         f"{len(cases) - len(results)} of {len(cases)} cases not yet evaluated"
     )
     return 0
@@ -162,17 +166,17 @@ def _write_tables(out: Path, results, summary, settings: dict, tau: float) -> No
 
     objects = io.StringIO()
     w = csv.writer(objects, lineterminator="\n")
-    w.writerow(["scene", "index", "name", *COLUMNS, "alignment"])
+    w.writerow(["scene", "index", "name", "placed", *COLUMNS, "alignment", "status"])
     for r in results:
         for o in r.objects:
             values = [_num(getattr(o, c)) for c in COLUMNS]
-            w.writerow([r.name, o.index, o.name, *values, o.alignment])
+            w.writerow([r.name, o.index, o.name, int(o.placed), *values, o.alignment, o.status])
     scenes = io.StringIO()
     w = csv.writer(scenes, lineterminator="\n")
-    w.writerow(["scene", "objects", *COLUMNS, "frame", "seconds", "error"])
+    w.writerow(["scene", "objects", "placed", *COLUMNS, "frame", "seconds", "error"])
     for r in results:
         means = r.means()
-        row = [r.name, len(r.objects), *(_num(means[c]) for c in COLUMNS)]
+        row = [r.name, len(r.objects), r.placed, *(_num(means[c]) for c in COLUMNS)]
         w.writerow([*row, r.frame, f"{r.seconds:.2f}", r.error or ""])
     write_text_atomic(out / "objects.csv", objects.getvalue())
     write_text_atomic(out / "scenes.csv", scenes.getvalue())
@@ -188,20 +192,22 @@ def _write_tables(out: Path, results, summary, settings: dict, tau: float) -> No
 
 
 def markdown_table(results, summary, tau: float = 0.1) -> str:
-    """The paper's table: one row per evaluated scene, the scene-equal ``summary`` mean, then
-    the scenes not evaluated with their errors."""
+    """The paper's table: one row per evaluated scene with its *Placed* column (objects placed /
+    ground-truth objects; the others are scored at the worst-case values), the scene-equal
+    ``summary`` mean, then the scenes not evaluated with their errors."""
     labels = [LABELS[c].format(tau=f"{tau:g}") for c in COLUMNS]
     lines = [
-        "| Scene | Objects | " + " | ".join(labels) + " |",
+        "| Scene | Placed | " + " | ".join(labels) + " |",
         "| --- | ---: | " + " | ".join("---:" for _ in COLUMNS) + " |",
     ]
     for r in results:
         if r.error is None:
             means = r.means()
             cells = " | ".join(format_metric(c, means[c]) for c in COLUMNS)
-            lines.append(f"| {r.name} | {len(r.objects)} | {cells} |")
+            lines.append(f"| {r.name} | {r.placed}/{len(r.objects)} | {cells} |")
     cells = " | ".join(f"**{format_metric(c, summary.means[c])}**" for c in COLUMNS)
-    lines.append(f"| **Mean ({summary.scenes} scenes)** | {summary.objects} | {cells} |")
+    placed = f"{summary.placed}/{summary.objects}"
+    lines.append(f"| **Mean ({summary.scenes} scenes)** | {placed} | {cells} |")
     errors = [r for r in results if r.error is not None]
     if errors:
         lines += ["", f"Not evaluated ({len(errors)}):", ""]

@@ -1,6 +1,8 @@
 """Evaluation: the paper's object-geometry and scene-layout metrics (pure, batched), the robust
-ICP alignment primitive, and the protocol that applies them to predicted scenes (``metrics``,
-``icp``, ``protocol``; docs/metrics.md describes each metric and its direction)."""
+ICP alignment primitive, the pairing of predicted with ground-truth objects by id, and the
+protocol that applies them to predicted scenes (``metrics``, ``icp``, ``pairing``, ``protocol``,
+with ``alignment`` and ``correspondence``; docs/metrics.md describes each metric, its direction
+and the worst-case values of objects a prediction lacks)."""
 
 from mirascene.evaluate.icp import (
     IcpResult,
@@ -34,6 +36,7 @@ from mirascene.evaluate.metrics import (
     psnr,
     sample_surface,
 )
+from mirascene.evaluate.pairing import Prediction, object_id, pair_objects, read_prediction
 from mirascene.evaluate.protocol import (
     HIGHER_IS_BETTER,
     METRICS,
@@ -62,6 +65,7 @@ __all__ = [
     "NearestDistances",
     "ObjectResult",
     "PoseError",
+    "Prediction",
     "RobustIcpConfig",
     "RobustIcpResult",
     "SceneResult",
@@ -85,8 +89,11 @@ __all__ = [
     "icp_rotation_error",
     "mask_iou",
     "nearest_distances",
+    "object_id",
+    "pair_objects",
     "pose_error",
     "psnr",
+    "read_prediction",
     "robust_icp",
     "sample_surface",
     "summarize",

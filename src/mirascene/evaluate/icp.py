@@ -4,8 +4,9 @@ The paper (Appendix "Normalization and Alignment", after I-Scene, Ling et al. 20
 prediction to the ground truth by a *robust ICP*:
 
 1. **yaw sweep** about the evaluation up axis: ``K`` rotations ``R_k = Rot(up, 2 pi k / K)``
-   about the source centroid (then onto the target centroid), pre-scored by a trimmed
-   symmetric Chamfer distance on stride-downsampled points;
+   about the centre ``c`` of the joint bounding box of source and target, ``x -> R_k (x - c) + c``
+   with no other translation (the release's seeds), pre-scored by a trimmed symmetric Chamfer
+   distance on stride-downsampled points;
 2. the best few candidates refined by a short **point-to-point ICP** on voxel-downsampled points;
 3. from the best seed, a **coarse** point-to-point ICP on the downsampled points, then a **fine**
    point-to-plane ICP at full resolution with a Tukey robust loss on the target's normals (given,
@@ -65,6 +66,12 @@ class RobustIcpConfig:
     """Budget: seeds get ``max(10, it // 4)``, coarse ``max(10, it // 2)``, fine the rest."""
     yaw_candidates: int = 8
     """Rotations about the up axis, evenly spaced from 0."""
+    yaw_pivot: Literal["box", "centroid"] = "box"
+    """Where the yaw seeds turn: ``box``, about the joint bounding-box centre of source and
+    target with no translation (the release's); ``centroid``, about the source centroid and
+    then moved onto the target centroid (this project's earlier seeds, kept for comparison:
+    when the two clouds' point densities differ, e.g. a prediction missing or thickening a
+    part, the centroids do not correspond and the seed starts off by their offset)."""
     top_k: int = 3
     """Yaw candidates refined by a seed ICP."""
     trim: float = 0.2
@@ -89,6 +96,8 @@ class RobustIcpConfig:
             raise ValueError(f"need voxel > 0, yaw_candidates >= 1 and top_k >= 1: {self}")
         if not 0 <= self.trim < 1:
             raise ValueError(f"trim must be in [0, 1), got {self.trim}")
+        if self.yaw_pivot not in ("box", "centroid"):
+            raise ValueError(f"yaw_pivot must be 'box' or 'centroid', got {self.yaw_pivot!r}")
 
 
 @dataclass(frozen=True)
@@ -221,7 +230,9 @@ def icp_point_to_plane(
     Residuals ``r_i = (p_i - q_i) . n_i`` over the nearest-target correspondences within
     ``max_distance`` (targets with a zero normal are skipped); the update solves the
     linearised weighted least squares ``min_x sum_i w_i (J_i x + r_i)^2`` with
-    ``J_i = [p_i x n_i, n_i]``, ``x = (omega, t)``, applied as ``exp([omega]_x)``, ``t``;
+    ``J_i = [p_i x n_i, n_i]``, ``x = (omega, t)``, applied as the rotation
+    ``Rz(omega_z) Ry(omega_y) Rx(omega_x)`` and ``t`` (Open3D's composition of the step, so
+    that both stop at the same point of a flat objective);
     Tukey's biweight ``w_i = (1 - (r_i / k)^2)^2`` for ``|r_i| < k`` (else 0), IRLS weights
     recomputed every iteration; ``w = 1`` when ``tukey`` is None.
     """
@@ -266,10 +277,11 @@ def robust_icp(
     angles = 2 * np.pi * np.arange(cfg.yaw_candidates) / cfg.yaw_candidates
     mu_s, mu_d = src.mean(0), dst.mean(0)
     inits = []
-    for a in angles:
+    for a in angles:  # the joint box centre is the origin here: "box" seeds are pure rotations
         m = np.eye(4)
         m[:3, :3] = axis_angle_to_matrix(up * a)
-        m[:3, 3] = mu_d - m[:3, :3] @ mu_s
+        if cfg.yaw_pivot == "centroid":
+            m[:3, 3] = mu_d - m[:3, :3] @ mu_s
         inits.append(m)
     scores = [trimmed_chamfer(_apply(m, src), dst, cfg.trim, cfg.prescore_points) for m in inits]
     ranked = np.argsort(scores, kind="stable")[: cfg.top_k]
@@ -405,9 +417,18 @@ def _plane_step(p, q, n, tukey) -> np.ndarray | None:
     if not np.isfinite(x).all():
         return None
     m = np.eye(4)
-    m[:3, :3] = axis_angle_to_matrix(x[:3])
+    m[:3, :3] = _euler_zyx(x[:3])
     m[:3, 3] = x[3:]
     return m
+
+
+def _euler_zyx(angles: np.ndarray) -> np.ndarray:
+    """``Rz(c) Ry(b) Rx(a)`` for ``angles = (a, b, c)``: to first order ``I + [angles]_x``."""
+    (ca, cb, cc), (sa, sb, sc) = np.cos(angles), np.sin(angles)
+    rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rz = np.array([[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]])
+    return rz @ ry @ rx
 
 
 def _apply(m: np.ndarray, points: np.ndarray) -> np.ndarray:
