@@ -22,8 +22,7 @@ from mirascene.config import data_preset
 from mirascene.data.cases import read_case
 from mirascene.data.generate import generate
 from mirascene.depth import load_case_depth
-from mirascene.evaluate.protocol import EvaluationConfig, SceneResult, evaluate_scene
-from mirascene.export import read_scene_glb
+from mirascene.evaluate.protocol import EvaluationConfig, SceneResult, evaluate_case
 from mirascene.outputs import write_reconstruction
 from mirascene.pipeline import OraclePredictor, ReconstructionConfig, Reconstructor, SceneInput
 from mirascene.predict import DEFAULT_CHECKPOINT, ModelPredictor, SamplingConfig
@@ -41,7 +40,7 @@ class DemoRun:
     out: Path
     """Its output folder (``mira-scene reconstruct`` layout)."""
     result: SceneResult
-    """Paper metrics over the objects that were reconstructed."""
+    """Paper metrics over every object (failed ones at the worst-case values)."""
     reconstructed: int
     """Objects with a pose and a mesh."""
     objects: int
@@ -122,20 +121,17 @@ def run_demo(
         done = [
             o.index for o in rec.objects if o.fit is not None and o.fit.ok and o.mesh is not None
         ]
-        result = _evaluate(dest / "scene.glb", case, done, evaluation or EvaluationConfig())
+        result = _evaluate(dest, case_dir, evaluation or EvaluationConfig())
         runs.append(
             DemoRun(name, dest, result, len(done), len(rec.objects), time.perf_counter() - t1)
         )
     return DemoResult(case_dir, families, tuple(runs), time.perf_counter() - t0)
 
 
-def _evaluate(scene_glb: Path, case, done: list[int], config: EvaluationConfig) -> SceneResult:
-    """Paper metrics over the reconstructed objects (a failed object has no mesh to score)."""
-    if not done:
-        return SceneResult("demo", 0, error="no object was reconstructed")
-    pred = read_scene_glb(scene_glb, names=[f"object_{k:03d}" for k in done])
-    gt = [case.objects[k] for k in done]
-    return evaluate_scene(pred, gt, case.camera, case.c2w, name="demo", config=config)
+def _evaluate(dest: Path, case_dir: Path, config: EvaluationConfig) -> SceneResult:
+    """Paper metrics over every object of the scene, as ``mira-scene evaluate`` scores them: an
+    object that was not placed gets the worst-case values."""
+    return evaluate_case(case_dir, dest / "scene.glb", config=config, poses=dest / "poses.json")
 
 
 __all__ = ["FALLBACK_FAMILIES", "DemoResult", "DemoRun", "held_out_families", "run_demo"]

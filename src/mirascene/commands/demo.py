@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"scene: {n} objects of the held-out families {', '.join(demo.families)}")
     print(f"case:  {demo.case} (input/, depth/, gt/)\n")
     labels = [LABELS[c].format(tau="0.1") for c in COLUMNS]
-    print("| Run | Objects | " + " | ".join(labels) + " |")
+    print("| Run | Placed | " + " | ".join(labels) + " |")
     print("| --- | ---: | " + " | ".join("---:" for _ in COLUMNS) + " |")
     checkpoint = args.checkpoint or "shipped tiny-ccm"
     for r in demo.runs:
@@ -72,8 +72,8 @@ def run(args: argparse.Namespace) -> int:
         cells = " | ".join(format_metric(c, means[c]) for c in COLUMNS)
         print(f"| {name} | {r.reconstructed}/{r.objects} | {cells} |")
     print(
-        "\nMetrics are over the reconstructed objects; CD, EMD, ADD-S in normalised units, "
-        "ICP-Rot in degrees (docs/metrics.md)."
+        "\nMetrics are over every object of the scene, an object not placed at the worst-case "
+        "values; CD, EMD, ADD-S in normalised units, ICP-Rot in degrees (docs/metrics.md)."
     )
     for r in demo.runs:
         print(f"\n{r.name} ({r.seconds:.1f} s): {r.out}/")
