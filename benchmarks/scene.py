@@ -4,8 +4,11 @@ A 518 x 518 synthetic view of 10 box objects (z-buffered splatting from
 :func:`mirascene.synthetic.synthesize_scene`) goes through ``extract_scene_correspondences`` (one
 depth-edge score for the scene, Omega and the filter per object) and one RANSAC fit per object.
 Two conditions: an exact CCM (oracle) and a CCM corrupted by the paper's long-tailed error
-profile, where RANSAC runs to its iteration cap. Timed on one thread, repeated, median reported;
-the peer is the same scene solved by plain Umeyama on the same correspondences, in the same run.
+profile. There only about 15-25% of the pairs lie within the inlier threshold, so the early-stop
+bound asks for 10^5 samples or more and RANSAC stops at its hard limit
+(``AlignConfig.max_iterations``); the share of objects whose fit hit that limit is reported
+(``hit_cap_share``). Timed on one thread, repeated, median reported; the peer is the same scene
+solved by plain Umeyama on the same correspondences, in the same run.
 
 Writes ``benchmarks/results/scene.json`` and prints a Markdown table.
 
@@ -36,6 +39,7 @@ import time
 import numpy as np
 
 from mirascene.alignment_demo import box_corners
+from mirascene.config import AlignConfig
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import estimate_similarity, extract_scene_correspondences
 from mirascene.synthetic import synthesize_scene
@@ -70,6 +74,8 @@ def run_condition(label: str, noise, method: str) -> dict:
         "objects": ARGS.objects,
         "pairs_per_object": [len(c) for c in corr],
         "iterations": [f.iterations for f in fits],
+        "hit_iteration_cap": [f.hit_iteration_cap for f in fits],
+        "hit_cap_share": float(np.mean([f.hit_iteration_cap for f in fits])),
         "correspond_ms": 1e3 * t_corr,
         "align_ms": 1e3 * t_align,
         "total_ms": 1e3 * float(np.median([t[2] + t[3] for t in times])),
@@ -93,6 +99,7 @@ def main() -> int:
         "benchmark": "scene",
         "machine": common.machine(ARGS.threads),
         "settings": vars(ARGS),
+        "max_iterations": AlignConfig().max_iterations,
         "rows": rows,
         "bar": {"total_ms_max": 100.0, "passed": all(r["total_ms"] < 100.0 for r in rows)},
     }
@@ -103,15 +110,17 @@ def main() -> int:
     )
     print(
         "| condition | solver | correspond (ms) | align (ms) | total (ms) | x umeyama "
-        "| mean box 3D-IoU | median rot err (deg) |"
+        "| mean box 3D-IoU | median rot err (deg) | median samples | hit cap |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['condition']} | {r['method']} | {r['correspond_ms']:.1f} | "
             f"{r['align_ms']:.1f} | {r['total_ms']:.1f} | {r['time_ratio_vs_umeyama']:.2f} | "
-            f"{r['mean_box_iou']:.3f} | {r['median_rotation_deg']:.2f} |"
+            f"{r['mean_box_iou']:.3f} | {r['median_rotation_deg']:.2f} | "
+            f"{np.median(r['iterations']):.0f} | {100 * r['hit_cap_share']:.0f}% |"
         )
+    print(f"\nRANSAC hard limit: {result['max_iterations']} samples per object")
     print(f"\nbar (< 100 ms per scene): {'PASS' if result['bar']['passed'] else 'FAIL'}")
     print(f"wrote {ARGS.out}")
     return 0

@@ -60,9 +60,15 @@ class AlignConfig:
     """Adaptive inlier threshold ``delta = alpha * ||max(P) - min(P)||`` over the camera points."""
     success_probability: float = 0.99
     """Early stopping: stop once ``ceil(log(1 - p) / log(1 - w^m))`` hypotheses were scored."""
-    max_iterations: int = 1000
-    """Upper bound on scored hypotheses (the paper gives none). The early stop ends most runs
-    sooner; it binds when fewer than about 40% of the pairs are inliers."""
+    max_iterations: int = 20000
+    """Hard limit on RANSAC's minimal samples (the paper gives none). A run stops at the
+    early-stop bound ``ceil(log(1 - p) / log(1 - w^m))`` of its best inlier ratio ``w`` so far;
+    the limit binds only where that asks for more, below ``w = 0.248`` (``m = 6``,
+    ``p = 0.99``; the former limit of 1000 bound below 0.41), and the fit then reports
+    ``hit_iteration_cap``. Chosen for cost: most samples are rejected unfitted by the edge
+    test (:mod:`mirascene.geometry.ransac`), so on the 10-object scene benchmark
+    (``benchmarks/scene.py``, bar 100 ms), whose noisy objects all reach the limit, it costs
+    about what 1000 hypotheses, all fitted and scored, did."""
     batch_size: int = 125
     """Hypotheses generated and scored together in the first vectorised step; the next step
     takes all that the early-stop bound still asks for (scoring runs in cache-sized blocks)."""

@@ -122,11 +122,15 @@ class SimilarityFit:
     threshold: float
     """Inlier threshold ``delta`` used (absolute, in ``dst`` units)."""
     iterations: int
-    """RANSAC hypotheses scored, or IRLS iterations; 0 for plain Umeyama."""
+    """RANSAC minimal samples drawn (each fitted and scored, or rejected unfitted by the edge
+    test), or IRLS iterations; 0 for plain Umeyama."""
     refinements: int
     """Inlier refit rounds run after RANSAC."""
     status: FitStatus
     method: str
+    hit_iteration_cap: bool = False
+    """RANSAC stopped at ``AlignConfig.max_iterations`` while the early-stop bound asked for
+    more samples, so the success probability is below ``success_probability``."""
 
     @property
     def scale(self) -> float:

@@ -11,7 +11,7 @@ from mirascene.alignment_demo import box_corners
 from mirascene.config import AlignConfig
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import estimate_similarity, ransac_iterations, umeyama
-from mirascene.geometry.align import _count_inliers, _score_coefficients, _score_features
+from mirascene.geometry.ransac import _count_inliers, _score_coefficients, _score_features
 from mirascene.geometry.transforms import random_rotation, rotation_angle
 from mirascene.synthetic import synthesize_correspondences
 from mirascene.types import Sim3
@@ -99,9 +99,10 @@ def test_seeded_ransac_is_deterministic():
     b = estimate_similarity(case.src, case.dst, seed=7)
     np.testing.assert_array_equal(a.matrix, b.matrix)
     np.testing.assert_array_equal(a.inliers, b.inliers)
-    assert (
-        a.iterations == b.iterations == AlignConfig().max_iterations
-    )  # 60% outliers: no early stop
+    assert a.iterations == b.iterations and a.hit_iteration_cap == b.hit_iteration_cap
+    # about 30% inliers (60% outliers, long-tailed noise): the bound runs past the former cap
+    # of 1000 and stops below the hard limit
+    assert 1000 < a.iterations < AlignConfig().max_iterations and not a.hit_iteration_cap
 
 
 def test_early_stop_on_clean_data():

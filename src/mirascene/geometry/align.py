@@ -6,17 +6,12 @@ One entry point, :func:`estimate_similarity`, fits ``dst ~ s R src + t`` (``src`
 - ``umeyama``: the closed-form weighted least-squares fit (Umeyama, "Least-squares estimation
   of transformation parameters between two point patterns", TPAMI 1991), reflection-safe;
 - ``ransac``: the paper's procedure (Appendix "Robust Geometric Alignment"): subsample to
-  ``N_max``, minimal samples of ``m`` pairs fitted by Umeyama, adaptive threshold
-  ``delta = alpha ||max(P) - min(P)||``, early stop for a success probability, then inlier refits
-  (Fischler and Bolles, CACM 1981);
+  ``N_max``, minimal samples of ``m`` pairs fitted in closed form, adaptive threshold
+  ``delta = alpha ||max(P) - min(P)||``, early stop for a success probability up to a hard
+  limit, then inlier refits (Fischler and Bolles, CACM 1981); the vectorised core is
+  :mod:`mirascene.geometry.ransac`;
 - ``irls``: iteratively reweighted least squares with Huber weights (Holland and Welsch 1977),
   the paper's alternative solver.
-
-Hypotheses are scored many at once: for ``A = sR``, the squared residual expands into
-``|b|^2 + s^2 |a|^2 + |t|^2 + 2 (A^T t).a - 2 t.b - 2 b^T A a``, linear in 18 per-pair features,
-so scoring ``K`` hypotheses over ``N`` pairs is one ``(K, 18) x (18, N)`` matrix product; the
-hypotheses themselves come from the batched closed form of
-:func:`mirascene.geometry.closed_form.horn_similarity`.
 """
 
 from __future__ import annotations
@@ -29,7 +24,7 @@ from typing import Literal
 import numpy as np
 
 from mirascene.config import AlignConfig
-from mirascene.geometry.closed_form import SimilarityBatch, horn_similarity, umeyama
+from mirascene.geometry.closed_form import SimilarityBatch, umeyama
 from mirascene.geometry.points import (
     column_extent,
     column_mean,
@@ -38,22 +33,11 @@ from mirascene.geometry.points import (
     row_norms,
     row_sqnorms,
 )
+from mirascene.geometry.ransac import ransac_iterations, run_ransac
 from mirascene.types import FitStatus, ResidualStats, Sim3, SimilarityFit
 
 Method = Literal["ransac", "umeyama", "irls"]
 METHODS: tuple[str, ...] = ("ransac", "umeyama", "irls")
-
-
-def ransac_iterations(inlier_ratio: float, sample_size: int, success: float) -> float:
-    """Hypotheses needed to draw one all-inlier sample with probability ``success``:
-    ``ceil(log(1 - p) / log(1 - w^m))`` (Fischler and Bolles 1981); ``inf`` when ``w = 0``."""
-    wm = inlier_ratio**sample_size
-    if wm >= 1.0:
-        return 1.0
-    if wm <= 0.0:
-        return math.inf
-    denom = math.log1p(-wm)
-    return math.inf if denom == 0.0 else math.ceil(math.log(1.0 - success) / denom)
 
 
 def estimate_similarity(
@@ -81,6 +65,8 @@ def estimate_similarity(
         A :class:`~mirascene.types.SimilarityFit`. Pairs with NaN or inf never take part.
         Too few usable pairs give status ``insufficient``, points that do not fix a rotation
         ``degenerate``; the transform is then the best finite estimate (or the identity).
+        RANSAC draws samples until the early-stop bound for its best inlier ratio is met, at
+        most ``config.max_iterations``; ``hit_iteration_cap`` says the limit cut it short.
 
     Raises:
         ValueError: shapes that are not ``(N, 3)`` alike, or invalid weights or method.
@@ -116,15 +102,19 @@ def estimate_similarity(
     if bool(full.degenerate):
         return fail("degenerate", delta)
     iters = refinements = 0
+    capped = False
     if method == "umeyama":
         fit_n = _sim3(full)
     elif method == "irls":
         fit_n, iters = _irls(a, b, w_u, _sim3(full), delta_n, cfg)
     else:
         rng = np.random.default_rng(cfg.seed if seed is None else seed)
-        fit_n, iters, refinements = _ransac(a, b, w_u, delta_n, cfg, rng, _sim3(full))
+        run = run_ransac(a, b, w_u, delta_n, cfg, rng, _sim3(full))
+        fit_n, iters, refinements, capped = run.transform, run.samples, run.refinements, run.capped
     transform = frame.back(fit_n)
-    fit = summarize_fit(transform, src, dst, usable, delta, iters, refinements, "ok", method)
+    fit = summarize_fit(
+        transform, src, dst, usable, delta, iters, refinements, "ok", method, capped=capped
+    )
     if int(fit.inliers.sum()) < cfg.min_inliers:
         return dataclasses.replace(fit, status="insufficient")
     return fit
@@ -177,118 +167,6 @@ def adaptive_threshold(dst: np.ndarray, alpha: float) -> float:
 def residuals(transform: Sim3, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """``(N,)`` Euclidean residuals ``||dst_i - (s R src_i + t)||``."""
     return row_norms(dst - transform.apply(src))
-
-
-def _ransac(
-    a: np.ndarray,
-    b: np.ndarray,
-    w: np.ndarray | None,
-    delta: float,
-    cfg: AlignConfig,
-    rng: np.random.Generator,
-    fallback: Sim3,
-) -> tuple[Sim3, int, int]:
-    """RANSAC on normalised finite pairs ``b ~ s R a + t``; returns the refined transform,
-    the hypotheses scored and the refit rounds run. ``w`` weighs the refits only."""
-    if len(a) > cfg.max_points:
-        keep = np.sort(rng.choice(len(a), cfg.max_points, replace=False))
-        a, b, w = a[keep], b[keep], None if w is None else w[keep]
-    n = len(a)
-    feats = _score_features(a, b)
-    thr2 = np.float32(delta**2)
-    best_count, best = -1, None
-    scored, needed = 0, float(cfg.max_iterations)
-    while scored < needed:
-        # A first small batch, then all the early stop still asks for in one vectorised step.
-        k = int(min(cfg.batch_size, needed) if scored == 0 else needed - scored)
-        picks = _draw_samples(rng, n, k, cfg.sample_size)
-        hyp = horn_similarity(a[picks], b[picks])
-        counts = _count_inliers(_score_coefficients(hyp), feats, thr2)
-        counts[hyp.degenerate] = -1
-        j = int(np.argmax(counts))
-        scored += k
-        if counts[j] > best_count:
-            best_count = int(counts[j])
-            best = Sim3(float(hyp.scale[j]), hyp.rotation[j], hyp.translation[j])
-            needed = min(
-                float(cfg.max_iterations),
-                ransac_iterations(best_count / n, cfg.sample_size, cfg.success_probability),
-            )
-    if best is None or best_count <= 0:
-        return fallback, scored, 0  # no sample gave a usable hypothesis: least squares on all
-    transform = best
-    inl = residuals(transform, a, b) < delta
-    rounds = 0
-    while rounds < cfg.refinements and inl.sum() >= 3:
-        refit = umeyama(a[inl], b[inl], None if w is None else w[inl])
-        if bool(refit.degenerate):
-            break
-        transform, rounds = _sim3(refit), rounds + 1
-        grown = residuals(transform, a, b) < delta
-        if grown.sum() <= inl.sum():
-            break
-        inl = grown
-    return transform, scored, rounds
-
-
-def _draw_samples(rng: np.random.Generator, n: int, k: int, m: int) -> np.ndarray:
-    """``(k, m)`` indices into ``n`` pairs, distinct within each row (sampling without
-    replacement, as the early-stop bound assumes)."""
-    if n <= 8 * m:  # few pairs: a random partial permutation per row
-        return np.argpartition(rng.random((k, n)), m - 1, axis=1)[:, :m]
-    picks = rng.integers(0, n, size=(k, m))
-    while True:
-        srt = np.sort(picks, axis=1)
-        bad = np.flatnonzero((srt[:, 1:] == srt[:, :-1]).any(1))
-        if bad.size == 0:
-            return picks
-        picks[bad] = rng.integers(0, n, size=(bad.size, m))
-
-
-def _count_inliers(
-    coeff: np.ndarray, feats: np.ndarray, thr2: np.float32, chunk: int = 64
-) -> np.ndarray:
-    """``(K,)`` number of pairs with squared residual below ``thr2`` for each hypothesis, in
-    blocks of ``chunk`` hypotheses so that the residual block stays in cache."""
-    k, n = coeff.shape[0], feats.shape[1]
-    block = np.empty((min(chunk, k), n), dtype=np.float32)
-    inside = np.empty(block.shape, dtype=bool)
-    counts = np.empty(k, dtype=np.int64)
-    acc = np.uint16 if n < 2**16 else np.int64  # narrow accumulator: several times faster
-    for i in range(0, k, chunk):
-        rows = slice(i, min(i + chunk, k))
-        m = rows.stop - rows.start
-        np.matmul(coeff[rows], feats, out=block[:m])
-        np.less(block[:m], thr2, out=inside[:m])
-        counts[rows] = inside[:m].view(np.uint8).sum(1, dtype=acc)
-    return counts
-
-
-def _score_features(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(18, N)`` float32 features ``[|b|^2, |a|^2, 1, a, b, vec(b a^T)]`` of the pairs."""
-    n = len(a)
-    f = np.empty((18, n), dtype=np.float64)
-    f[0] = row_sqnorms(b)
-    f[1] = row_sqnorms(a)
-    f[2] = 1.0
-    f[3:6] = a.T
-    f[6:9] = b.T
-    f[9:18] = (b[:, :, None] * a[:, None, :]).reshape(n, 9).T
-    return f.astype(np.float32)
-
-
-def _score_coefficients(h: SimilarityBatch) -> np.ndarray:
-    """``(K, 18)`` float32 coefficients: ``coeff @ features`` are the squared residuals."""
-    k = h.scale.shape[0]
-    big_a = h.scale[:, None, None] * h.rotation  # (K, 3, 3) = s R
-    c = np.empty((k, 18), dtype=np.float64)
-    c[:, 0] = 1.0
-    c[:, 1] = h.scale**2
-    c[:, 2] = (h.translation**2).sum(1)
-    c[:, 3:6] = 2.0 * (np.swapaxes(big_a, 1, 2) @ h.translation[:, :, None])[:, :, 0]
-    c[:, 6:9] = -2.0 * h.translation
-    c[:, 9:18] = -2.0 * big_a.reshape(k, 9)
-    return c.astype(np.float32)
 
 
 def _irls(src, dst, w, init: Sim3, delta: float, cfg: AlignConfig) -> tuple[Sim3, int]:
@@ -352,9 +230,11 @@ def summarize_fit(
     refinements: int,
     status: FitStatus,
     method: str,
+    capped: bool = False,
 ) -> SimilarityFit:
     """Package a transform as a :class:`SimilarityFit`: inliers (``r < delta``) and residual
-    statistics over the ``usable`` pairs (``(N,)`` bool); the others are never inliers."""
+    statistics over the ``usable`` pairs (``(N,)`` bool); the others are never inliers.
+    ``capped`` is the fit's ``hit_iteration_cap``."""
     r = np.full(len(src), np.inf)
     if usable.any():
         r[usable] = residuals(transform, src[usable], dst[usable])
@@ -373,7 +253,16 @@ def summarize_fit(
         stats = ResidualStats(0.0, 0.0, 0.0, 0.0, 0.0)
     ratio = float(inliers.sum() / ru.size) if ru.size else 0.0
     return SimilarityFit(
-        transform, inliers, ratio, stats, float(delta), iterations, refinements, status, method
+        transform,
+        inliers,
+        ratio,
+        stats,
+        float(delta),
+        iterations,
+        refinements,
+        status,
+        method,
+        hit_iteration_cap=capped,
     )
 
 

@@ -16,8 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mirascene.geometry.transforms import quaternion_to_matrix
-
 
 @dataclass(frozen=True)
 class SimilarityBatch:
@@ -101,46 +99,72 @@ def horn_similarity(
     mu_d = np.einsum("kni->ki", dst) / m
     xs, xd = src - mu_s[:, None, :], dst - mu_d[:, None, :]
     var_s = np.einsum("kni,kni->k", xs, xs) / m
-    cov = np.swapaxes(xs, 1, 2) @ xd / m
-    s = np.moveaxis(cov, 0, -1)  # s[a, b] = sum x_a y_b / m, components as (K,) arrays
-    (sxx, sxy, sxz), (syx, syy, syz), (szx, szy, szz) = s
-    n = np.empty((4, 4, k))
-    n[0, 0], n[1, 1] = sxx + syy + szz, sxx - syy - szz
-    n[2, 2], n[3, 3] = -sxx + syy - szz, -sxx - syy + szz
-    n[0, 1] = n[1, 0] = syz - szy
-    n[0, 2] = n[2, 0] = szx - sxz
-    n[0, 3] = n[3, 0] = sxy - syx
-    n[1, 2] = n[2, 1] = sxy + syx
-    n[1, 3] = n[3, 1] = szx + sxz
-    n[2, 3] = n[3, 2] = syz + szy
-    n = n.reshape(16, k)
-    fro2 = (s * s).sum((0, 1))
+    s = (np.swapaxes(xs, 1, 2) @ xd / m).reshape(k, 9).T  # (9, K): s[3 a + b] = sum x_a y_b / m
+    n = _HORN @ s  # (16, K): Horn's N, row-major
+    fro2 = (s * s).sum(0)
     det_s = (
-        sxx * (syy * szz - syz * szy)
-        - sxy * (syx * szz - syz * szx)
-        + sxz * (syx * szy - syy * szx)
+        s[0] * (s[4] * s[8] - s[5] * s[7])
+        - s[1] * (s[3] * s[8] - s[5] * s[6])
+        + s[2] * (s[3] * s[7] - s[4] * s[6])
     )
     c2, c1, c0 = -2.0 * fro2, -8.0 * det_s, _det4(_minors(n))
     lam = np.sqrt(3.0 * fro2)
-    for _ in range(max_newton):
-        l2 = lam * lam
-        slope = (4.0 * l2 + 2.0 * c2) * lam + c1
-        step = ((l2 + c2) * l2 + c1 * lam + c0) / np.where(slope > 0, slope, 1.0)
-        lam = lam - step
-        if np.all(np.abs(step) <= 1e-13 * lam):
-            break
+    with np.errstate(divide="ignore", invalid="ignore"):  # all-zero sets: NaN, degenerate
+        for _ in range(max_newton):
+            l2 = lam * lam
+            step = ((l2 + c2) * l2 + c1 * lam + c0) / ((4.0 * l2 + 2.0 * c2) * lam + c1)
+            lam = lam - step
+            if not (np.abs(step) > 1e-13 * lam).any():  # NaN counts as converged
+                break
     n[::5] -= lam  # the diagonal: n - lambda I
     adj = _adjugate(n).reshape(4, 4, k)
     col2 = (adj * adj).sum(0)  # squared norms of the 4 columns, (4, K)
     best = np.argmax(col2, axis=0)
-    q = adj[:, best, np.arange(k)].T  # (K, 4)
-    qn = np.sqrt(col2[best, np.arange(k)])
-    degenerate = ~(qn > 8.0 * rank_tol * fro2**1.5) | ~(var_s > 0) | ~(lam > 0)
-    rot = quaternion_to_matrix(np.where(degenerate[:, None], [1.0, 0, 0, 0], q))
+    q = adj[:, best, np.arange(k)]  # (4, K)
+    qn2 = col2[best, np.arange(k)]
+    degenerate = ~(qn2 > (8.0 * rank_tol) ** 2 * fro2**3) | ~(var_s > 0) | ~(lam > 0)
+    q = np.where(degenerate, np.array([[1.0], [0.0], [0.0], [0.0]]), q)
+    rot = (_QUAT @ (q[:, None] * q[None, :]).reshape(16, k) / (q * q).sum(0)).T.reshape(k, 3, 3)
     scale = np.where(degenerate, 1.0, lam / np.where(var_s > 0, var_s, 1.0))
     trans = mu_d - scale[:, None] * (rot @ mu_s[:, :, None])[:, :, 0]
     trans = np.where(degenerate[:, None], 0.0, trans)
     return SimilarityBatch(scale, rot, trans, degenerate)
+
+
+def _horn_matrix() -> np.ndarray:
+    """``(16, 9)``: Horn's ``N`` (row-major) from ``S`` (row-major), ``N = L vec(S)``."""
+    xx, xy, xz, yx, yy, yz, zx, zy, zz = np.eye(9)
+    n = [
+        [xx + yy + zz, yz - zy, zx - xz, xy - yx],
+        [yz - zy, xx - yy - zz, xy + yx, zx + xz],
+        [zx - xz, xy + yx, -xx + yy - zz, yz + zy],
+        [xy - yx, zx + xz, yz + zy, -xx - yy + zz],
+    ]
+    return np.array([entry for row in n for entry in row])
+
+
+def _quaternion_matrix() -> np.ndarray:
+    """``(9, 16)``: ``vec(R) |q|^2 = Q vec(q q^T)`` for ``q = (w, x, y, z)`` (row-major), the
+    rotation of :func:`mirascene.geometry.transforms.quaternion_to_matrix` times ``|q|^2``."""
+    e = {(i, j): np.eye(16)[4 * i + j] for i in range(4) for j in range(4)}
+    w, x, y, z = range(4)
+    sq = e[w, w] + e[x, x] + e[y, y] + e[z, z]
+    rows = [
+        sq - 2 * (e[y, y] + e[z, z]),
+        2 * (e[x, y] - e[w, z]),
+        2 * (e[x, z] + e[w, y]),
+        2 * (e[x, y] + e[w, z]),
+        sq - 2 * (e[x, x] + e[z, z]),
+        2 * (e[y, z] - e[w, x]),
+        2 * (e[x, z] - e[w, y]),
+        2 * (e[y, z] + e[w, x]),
+        sq - 2 * (e[x, x] + e[y, y]),
+    ]
+    return np.array(rows)
+
+
+_HORN = _horn_matrix()
+_QUAT = _quaternion_matrix()
 
 
 # Index tables of the 4 x 4 adjugate by Laplace expansion along row pairs (0, 1) and (2, 3):
