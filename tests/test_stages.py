@@ -1,6 +1,7 @@
 """The stage cache helpers: keys, the force closure, exact round trips of every stage result,
 and a corrupt or mismatched file read as a miss."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -81,10 +82,11 @@ def _values():
         _fit(),
         mesh,
         None,
+        dataclasses.replace(_fit(), hit_iteration_cap=True),
     ]
 
 
-@pytest.mark.parametrize("index", range(9))
+@pytest.mark.parametrize("index", range(10))
 def test_every_stage_result_round_trips_exactly(index):
     value = _values()[index]
     suffix, data = encode("k1", value)

@@ -251,6 +251,7 @@ def _to_arrays(value) -> tuple[dict, dict]:
         meta = {"scale": t.scale, "inlier_ratio": float(value.inlier_ratio)}
         meta |= {"threshold": float(value.threshold), "iterations": int(value.iterations)}
         meta |= {"refinements": int(value.refinements), "residuals": residuals}
+        meta |= {"hit_iteration_cap": bool(value.hit_iteration_cap)}
         return arrays, {"type": "fit", "status": value.status, "method": value.method} | meta
     if isinstance(value, tuple) and len(value) == 2:  # a pasted CCM and its validity
         return {"values": value[0], "valid": value[1]}, {"type": "pasted"}
@@ -282,6 +283,7 @@ def _from_arrays(meta: dict, a: dict):
             refinements=int(meta["refinements"]),
             status=meta["status"],
             method=meta["method"],
+            hit_iteration_cap=bool(meta.get("hit_iteration_cap", False)),
         )
     if kind == "pasted":
         return a["values"], a["valid"]
