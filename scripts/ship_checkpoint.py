@@ -27,7 +27,8 @@ def stage_record(run: Path) -> dict:
     val = [r for r in rows if any(k.startswith("val/") for k in r)]
     train_rows = [r for r in rows if "loss" in r]
     return {
-        "steps": cfg["steps"],
+        "steps": train_rows[-1]["step"] if train_rows else 0,
+        "configured_steps": cfg["steps"],
         "batch_size": cfg["batch_size"],
         "lr": [cfg["lr"], cfg["final_lr"]],
         "seed": cfg["seed"],
@@ -41,6 +42,18 @@ def stage_record(run: Path) -> dict:
 def data_record(root: Path) -> dict:
     d = json.loads((root / "dataset.json").read_text())
     return {k: d.get(k) for k in ("kind", "preset", "seed", "count", "families")}
+
+
+STAGES = ("vae", "pretrain", "finetune")
+
+
+def _is_run(folder: Path) -> bool:
+    return (folder / "metrics.jsonl").is_file()
+
+
+def _previous_record(dest: Path) -> dict:
+    path = dest / "training.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def main(work: Path, dest: Path) -> None:
@@ -61,8 +74,16 @@ def main(work: Path, dest: Path) -> None:
         "data": data,
         "validation_seeds": {k: data[f"val-{k}"]["seed"] for k in ("objects", "scenes")},
         "validation_counts": {k: data[f"val-{k}"]["count"] for k in ("objects", "scenes")},
-        "stages": {s: stage_record(work / s) for s in ("vae", "pretrain", "finetune")},
+        "stages": {s: stage_record(work / s) for s in STAGES if _is_run(work / s)},
     }
+    # a stage whose folder holds only weights (copied from the previous checkpoint, as the VAE
+    # when its stage did not change) keeps the previous checkpoint's record of it
+    previous = _previous_record(dest)
+    for s in STAGES:
+        if s not in record["stages"]:
+            if s not in previous.get("stages", {}):
+                raise SystemExit(f"{work / s}: not a training run, and {dest} has no record of it")
+            record["stages"][s] = {**previous["stages"][s], "reused_from_previous": True}
     (dest / "training.json").write_text(json.dumps(record, indent=1) + "\n")
     size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
     print(f"wrote {dest} ({size / 1e6:.1f} MB); held out: {', '.join(held_out)}")

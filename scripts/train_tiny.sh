@@ -19,17 +19,21 @@ mkdir -p "$WORK"
 t0=$SECONDS
 stamp() { echo "[$((SECONDS - t0)) s] $*"; }
 index() { [ -f "$WORK/$1/index/00000-of-00001.jsonl" ]; }
-# one stage: plain `mira-scene train`, or torchrun with PROCS > 1; --resume when a run started
+# one stage: `stage RUN STEPS ARGS...` runs `mira-scene train --out RUN --steps STEPS ARGS...`
+# (torchrun with PROCS > 1), with --resume when RUN holds a started run; RUN/finished-steps
+# records a finished stage, which a rerun with the same STEPS skips
 stage() {
-  local out=$1; shift
+  local out=$1 steps=$2; shift 2
+  if [ "$(cat "$out/finished-steps" 2>/dev/null)" = "$steps" ]; then return 0; fi
   local resume=()
-  [ -f "$out/state.safetensors" ] && resume=(--resume)
+  [ -f "$out/state.pt" ] && resume=(--resume)
   if [ "$PROCS" -gt 1 ]; then
     torchrun --standalone --nproc_per_node "$PROCS" -m mirascene.cli train --out "$out" \
-      "${resume[@]}" "$@"
+      --steps "$steps" "${resume[@]}" "$@"
   else
-    mira-scene train --out "$out" "${resume[@]}" "$@"
+    mira-scene train --out "$out" --steps "$steps" "${resume[@]}" "$@"
   fi
+  echo "$steps" > "$out/finished-steps"
 }
 
 stamp "data (objects and scenes side by side, one core each)"
@@ -44,20 +48,22 @@ index val-scenes || mira-scene data scenes --preset tiny --quiet \
     --seed 4 --count 16 --out "$WORK/val-scenes"
 
 stamp "vae"
-[ -f "$WORK/vae/model.safetensors" ] || PROCS=1 stage "$WORK/vae" --preset tiny --stage vae \
-    --data "$WORK/objects" --val-data "$WORK/val-objects" \
-    --steps "${VAE_STEPS:-600}" --batch-size 8 --lr 5e-4 --final-lr 1e-4 --val-samples 16 \
-    --val-every 200 --checkpoint-every 200 --log-every 25
+[ -f "$WORK/vae/model.safetensors" ] || PROCS=1 stage "$WORK/vae" "${VAE_STEPS:-600}" \
+    --preset tiny --stage vae --data "$WORK/objects" --val-data "$WORK/val-objects" \
+    --batch-size 8 --lr 5e-4 --final-lr 1e-4 \
+    --val-samples 16 --val-every 200 --checkpoint-every 200 --log-every 25
 
 stamp "pretrain"
-stage "$WORK/pretrain" --preset tiny --stage pretrain --layout ccm --data "$WORK/objects" \
-    --val-data "$WORK/val-objects" --vae "$WORK/vae" --steps "${PRETRAIN_STEPS:-4000}" \
+stage "$WORK/pretrain" "${PRETRAIN_STEPS:-4000}" \
+    --preset tiny --stage pretrain --layout ccm --data "$WORK/objects" \
+    --val-data "$WORK/val-objects" --vae "$WORK/vae" \
     --batch-size 8 --lr 4e-4 --final-lr 4e-4 --warmup-steps 200 --ema-decay 0.999 \
     --val-samples 16 --val-every 1000 --checkpoint-every 250 --log-every 25
 
 stamp "finetune"
-stage "$WORK/finetune" --preset tiny --stage finetune --layout ccm --data "$WORK/scenes" \
-    --val-data "$WORK/val-scenes" --init "$WORK/pretrain" --steps "${FINETUNE_STEPS:-800}" \
+stage "$WORK/finetune" "${FINETUNE_STEPS:-800}" \
+    --preset tiny --stage finetune --layout ccm --data "$WORK/scenes" \
+    --val-data "$WORK/val-scenes" --init "$WORK/pretrain" \
     --batch-size 8 --lr 2e-4 --final-lr 2e-4 --warmup-steps 50 --ema-decay 0.999 \
     --val-samples 16 --val-every 400 --checkpoint-every 200 --log-every 25
 
