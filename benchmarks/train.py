@@ -58,8 +58,8 @@ SETUPS = (  # (loop, processes, threads per process, batch per process)
     ("old", 2, 1, 4),
     ("new", 1, 1, 4),
     ("new", 2, 1, 4),
+    ("new", 2, 1, 8),  # scripts/train_tiny.sh
     ("new", 1, 2, 16),
-    ("new", 2, 1, 16),
 )
 
 

@@ -8,8 +8,9 @@
 #
 # Recipe (docs/training-notes.md): the co-generation stages run as two torchrun processes of
 # batch 8 (global batch 16) over the data preloaded into memory (latents encoded once), with a
-# constant learning rate after a short warm-up and an EMA of the weights (decay 0.999): the
-# EMA weights are validated and shipped, and a run of N steps is the same run stopped at N.
+# constant learning rate after a short warm-up and an EMA of the weights (decay 0.999 for
+# pre-training, 0.99 for the short fine-tuning): the EMA weights are validated and shipped,
+# and a run of N steps is the same run stopped at N.
 set -euo pipefail
 WORK=${1:-/tmp/mirascene-tiny}
 HELD_OUT=(chair lamp mug vase duck)     # families the checkpoint never sees (the demo uses them)
@@ -54,17 +55,17 @@ stamp "vae"
     --val-samples 16 --val-every 200 --checkpoint-every 200 --log-every 25
 
 stamp "pretrain"
-stage "$WORK/pretrain" "${PRETRAIN_STEPS:-4000}" \
+stage "$WORK/pretrain" "${PRETRAIN_STEPS:-3000}" \
     --preset tiny --stage pretrain --layout ccm --data "$WORK/objects" \
     --val-data "$WORK/val-objects" --vae "$WORK/vae" \
     --batch-size 8 --lr 4e-4 --final-lr 4e-4 --warmup-steps 200 --ema-decay 0.999 \
     --val-samples 16 --val-every 1000 --checkpoint-every 250 --log-every 25
 
 stamp "finetune"
-stage "$WORK/finetune" "${FINETUNE_STEPS:-800}" \
+stage "$WORK/finetune" "${FINETUNE_STEPS:-500}" \
     --preset tiny --stage finetune --layout ccm --data "$WORK/scenes" \
     --val-data "$WORK/val-scenes" --init "$WORK/pretrain" \
-    --batch-size 8 --lr 2e-4 --final-lr 2e-4 --warmup-steps 50 --ema-decay 0.999 \
-    --val-samples 16 --val-every 400 --checkpoint-every 200 --log-every 25
+    --batch-size 8 --lr 2e-4 --final-lr 2e-4 --warmup-steps 50 --ema-decay 0.99 \
+    --val-samples 16 --val-every 250 --checkpoint-every 250 --log-every 25
 
 stamp "done"
