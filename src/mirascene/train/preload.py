@@ -58,7 +58,7 @@ class Preloaded:
         vae: a frozen VAE: its posterior means of the occupancies become ``latent`` and the
             occupancies are not kept; ``None`` keeps ``occupancy``.
         chunk: samples per VAE encoding call.
-        progress: show a progress bar while reading.
+        progress: show progress bars while reading and encoding.
         world: under ``torchrun``, each process encodes its block of the samples and the
             latents are gathered (every process holds them all).
     """
@@ -87,12 +87,14 @@ class Preloaded:
             occupancy = self.tensors.pop("occupancy")
             mine = range(len(occupancy)) if world is None else split_range(len(occupancy), world)
             device = next(vae.parameters()).device
+            starts = range(mine.start, mine.stop, chunk)
+            bar = tqdm(starts, desc="latents", disable=not progress, unit="chunk")
             with torch.no_grad():
                 parts = [
                     vae.encode(occupancy[i : min(i + chunk, mine.stop)].to(device).float())
                     .mean.float()
                     .cpu()
-                    for i in range(mine.start, mine.stop, chunk)
+                    for i in bar
                 ]
             block = torch.cat(parts) if parts else torch.zeros(0, *vae_latent_shape(vae))
             latents = block if world is None else gather_blocks(block, len(occupancy), world)
