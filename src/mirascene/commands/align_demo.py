@@ -6,7 +6,12 @@ from __future__ import annotations
 import argparse
 import json
 
-from mirascene.cli import add_config_arguments, config_from_args, fraction, positive_int
+from mirascene.commands.arguments import (
+    add_config_arguments,
+    config_from_args,
+    fraction,
+    positive_int,
+)
 from mirascene.config import AlignConfig, align_preset
 from mirascene.io import write_text_atomic
 

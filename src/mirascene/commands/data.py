@@ -11,7 +11,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from mirascene.cli import add_config_arguments, config_from_args, positive_int, shard_arg
+from mirascene.commands.arguments import (
+    add_config_arguments,
+    config_from_args,
+    positive_int,
+    shard_arg,
+)
 from mirascene.config import PRESETS, DataConfig, data_preset
 from mirascene.shard import Shard
 

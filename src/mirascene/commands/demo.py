@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from mirascene.cli import positive_int
+from mirascene.commands.arguments import positive_int
 
 ROWS = {
     "model": "model ({checkpoint})",

@@ -28,7 +28,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from mirascene.cli import positive_float, positive_int, shard_arg
+from mirascene.commands.arguments import positive_float, positive_int, shard_arg
 from mirascene.shard import Shard
 
 COLUMNS = ("cd", "fscore", "emd", "iou_3d", "icp_rot", "iou_2d", "add_s")

@@ -25,7 +25,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from mirascene.cli import positive_float, positive_int, shard_arg
+from mirascene.commands.arguments import positive_float, positive_int, shard_arg
 from mirascene.shard import Shard
 from mirascene.stages import STAGES
 

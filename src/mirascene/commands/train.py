@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from mirascene.cli import add_config_arguments, config_from_args
+from mirascene.commands.arguments import add_config_arguments, config_from_args
 from mirascene.config import PRESETS
 
 
