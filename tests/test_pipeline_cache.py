@@ -75,7 +75,8 @@ def test_a_changed_mask_reruns_only_its_object(case, tmp_path):
     report = _run(case, out)
     assert _computed(report) == {s: [1] for s in STAGES}
     after = json.loads((out / "poses.json").read_text())
-    assert all(after[k] == before[k] for k in before if k != "object_001")
+    same = lambda k: {**after[k], "run_id": None} == {**before[k], "run_id": None}  # a new run
+    assert all(same(k) for k in before if k != "object_001")
     assert after["object_001"]["inliers"] < before["object_001"]["inliers"]
 
 

@@ -1,15 +1,22 @@
-"""Stage ``export``: a reconstruction written to an output folder, every file atomically.
+"""Stage ``export``: a reconstruction written to an output folder, all its files as one set.
 
 OUT/scene.glb            nodes object_NNN (canonical mesh + canonical-to-camera node matrix)
-OUT/poses.json           per object: 4x4, s, R, t, inliers, inlier ratio, status
+OUT/poses.json           per object: 4x4, s, R, t, inliers, inlier ratio, status, run id
 OUT/objects/NNN.glb      canonical meshes (Y-up, as glTF expects)
 OUT/ccm/NNN.npy, .png    full-image CCMs and their colours
 OUT/pcm.npy, depth.png   the scene point map and its depth as colours
 OUT/overlay.png          the input with the posed meshes drawn over it
 OUT/novel.png            the scene from a viewpoint turned about its centre
-OUT/report.json          stage times, which objects each stage computed or loaded, statuses
+OUT/report.json          stage times, which objects each stage computed or loaded, statuses,
+                         the run id and the manifest of every other file (size, SHA-256)
 OUT/stages/              the cached stage results (written by the Reconstructor, see
                          mirascene.stages), when it was given ``cache_dir=OUT/stages``
+
+The folder is written as one set (:mod:`mirascene.transaction`): every file goes into a fresh
+hidden folder beside OUT, which replaces OUT at the end, so files of an earlier run that this
+one does not write are gone and a failed or interrupted run leaves OUT as it was; the stage
+cache is carried over. ``poses.json`` records the run id and ``report.json`` the manifest of the
+files (:mod:`mirascene.manifest`), so that a reader can check that the folder is one run's.
 """
 
 from __future__ import annotations
@@ -26,17 +33,34 @@ from mirascene.data.preview import ccm_to_rgb, depth_to_rgb
 from mirascene.export import write_object_glb, write_scene_glb
 from mirascene.geometry.transforms import axis_angle_to_matrix
 from mirascene.io import write_bytes_atomic, write_text_atomic
+from mirascene.manifest import POSES, REPORT, RUN_FIELD, file_entry, manifest, run_id
 from mirascene.pipeline import Reconstruction, SceneInput
 from mirascene.render import Background, render
+from mirascene.transaction import replacing
 from mirascene.types import PosedObject, Sim3
 
 
 def write_reconstruction(out: str | os.PathLike, scene: SceneInput, rec: Reconstruction) -> dict:
-    """Write every output of ``rec``; returns the report (also written as ``report.json``).
+    """Replace ``out`` with every output of ``rec`` as one set, keeping its stage cache
+    ``out/stages``; returns the report (also written as ``report.json``).
+
+    For a run whose cache should be part of the set too (a failed run then leaves even the
+    cache as it was), reconstruct inside :func:`mirascene.transaction.replacing` with
+    ``cache_dir=tmp / "stages"`` and call :func:`write_outputs` there, as ``mira-scene
+    reconstruct`` does.
+    """
+    with replacing(out) as tmp:
+        return write_outputs(tmp, scene, rec)
+
+
+def write_outputs(folder: str | os.PathLike, scene: SceneInput, rec: Reconstruction) -> dict:
+    """Write every output of ``rec`` into ``folder``, a fresh folder (anything in it but
+    ``stages/`` is taken for an output and goes into the manifest); returns the report.
 
     Objects that failed are left out of ``scene.glb`` and the pictures, and reported.
+    ``poses.json`` and ``report.json`` come last, once every file they vouch for is written.
     """
-    out = Path(out)
+    out = Path(folder)
     done = [o for o in rec.objects if o.fit is not None and o.fit.ok and o.mesh is not None]
     if done:
         write_scene_glb(
@@ -47,12 +71,6 @@ def write_reconstruction(out: str | os.PathLike, scene: SceneInput, rec: Reconst
         )
     for o in done:
         write_object_glb(out / "objects" / f"{o.index:03d}.glb", o.mesh)
-    poses = {
-        f"object_{o.index:03d}": {"status": o.status, "message": o.message}
-        | (o.fit.to_dict() if o.fit is not None else {})
-        for o in rec.objects
-    }
-    write_text_atomic(out / "poses.json", json.dumps(poses, indent=2))
     for k in range(len(rec.ccms)):
         _npy(out / "ccm" / f"{k:03d}.npy", rec.ccms[k])
         _png(out / "ccm" / f"{k:03d}.png", ccm_to_rgb(rec.ccms[k], rec.ccm_valid[k]))
@@ -62,7 +80,19 @@ def write_reconstruction(out: str | os.PathLike, scene: SceneInput, rec: Reconst
     posed = [PosedObject(o.mesh, o.fit.transform) for o in done]
     _png(out / "overlay.png", _overlay(scene, posed))
     _png(out / "novel.png", _novel(scene, posed))
+    poses = {
+        f"object_{o.index:03d}": {"status": o.status, "message": o.message}
+        | (o.fit.to_dict() if o.fit is not None else {})
+        for o in rec.objects
+    }
+    poses = json.loads(json.dumps(poses))  # as a reader sees them, for the run id
+    files = manifest(out, exclude=(POSES, REPORT))
+    rid = run_id(files, poses)
+    poses = {name: entry | {RUN_FIELD: rid} for name, entry in poses.items()}
+    write_text_atomic(out / POSES, json.dumps(poses, indent=2))
+    files[POSES] = file_entry(out / POSES)
     report = {
+        "run": {"id": rid, "files": dict(sorted(files.items()))},
         "stages_s": {k: round(v, 4) for k, v in rec.timings.items()},
         "stages": {
             stage: r | {"seconds": round(r["seconds"], 4)} for stage, r in rec.stages.items()
@@ -78,7 +108,7 @@ def write_reconstruction(out: str | os.PathLike, scene: SceneInput, rec: Reconst
         ],
         "depth_source": d.source,
     }
-    write_text_atomic(out / "report.json", json.dumps(report, indent=2))
+    write_text_atomic(out / REPORT, json.dumps(report, indent=2))
     return report
 
 
@@ -126,4 +156,4 @@ def _npy(path: Path, arr: np.ndarray) -> None:
     write_bytes_atomic(path, buf.getvalue())
 
 
-__all__ = ["write_reconstruction"]
+__all__ = ["write_outputs", "write_reconstruction"]

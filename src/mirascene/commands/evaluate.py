@@ -7,14 +7,22 @@ one folder per case with the same name holding ``scene.glb`` (``--pred-file``), 
 ``mira-scene reconstruct`` writes it, with its ``poses.json``. Every ground-truth object is
 scored: an object the prediction lacks (failed, not in ``scene.glb``, or marked failed in
 ``poses.json``) gets the worst-case values (docs/metrics.md) and the tables say how many were
-placed; only an unreadable or missing prediction is an error row. Each scene's result is
-written to ``OUT/scenes/<case>.json`` as soon as it is done; the tables are then rebuilt from
-every record under ``OUT/scenes`` that matches the settings, so that after all shards of a run
-(``--shard i/n``, item ``j`` for ``j mod n = i``) have finished, running any of them again with
-``--collect`` writes the complete tables:
+placed; only an unreadable or missing prediction is an error row, and so is a prediction folder
+whose files disagree with the run id its ``poses.json`` records (a file left by another run, a
+changed or missing file: :func:`mirascene.manifest.check_folder`). Each scene's result is
+written to ``OUT/scenes/<case>.json`` as soon as it is done, with the prediction it scored (the
+scene file's absolute path and its folder's run id); the tables are then rebuilt from every
+record under ``OUT/scenes`` that matches the settings, that prediction and the run id the
+folder records now (others are stale, from another ``--pred`` or an earlier reconstruction,
+and skipped with a warning), so that after all shards of a run (``--shard i/n``, item ``j`` for
+``j mod n = i``) have finished, running any of them again with ``--collect`` writes the
+complete tables:
 
     OUT/objects.csv   one row per GT object     OUT/metrics.json  settings, summary, all rows
     OUT/scenes.csv    one row per scene         OUT/metrics.md    the paper's table
+
+Exit status: 1 when every scene evaluated (with ``--collect``: every record collected) is an
+error row, with the first error on stderr; 0 otherwise.
 """
 
 from __future__ import annotations
@@ -118,18 +126,18 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"{args.gt}: no case folders (CASE/input/scene.png)")
     out = Path(args.out)
     settings = _jsonable(asdict(config))
+    judged = []  # the scenes this run decides its exit status on
     if not args.collect:
         items = args.shard.items(len(cases))
         bar = tqdm(items, desc=f"evaluate {args.shard}", unit="scene", disable=args.quiet)
-        errors = 0
         for j in bar:
-            pred = Path(args.pred) / cases[j].name / args.pred_file
-            result = evaluate_case(cases[j], pred, index=j, config=config)
-            record = {"settings": settings, "result": _jsonable(result.to_dict())}
+            pred = _prediction(args, cases[j].name)
+            result = evaluate_case(cases[j], pred["pred"], index=j, config=config)
+            record = {"settings": settings, **pred, "result": _jsonable(result.to_dict())}
             write_text_atomic(out / "scenes" / f"{cases[j].name}.json", json.dumps(record))
-            errors += result.error is not None
-            bar.set_postfix(errors=errors)
-    results = _collect(out, [c.name for c in cases], settings)
+            judged.append(result)
+            bar.set_postfix(errors=sum(r.error is not None for r in judged))
+    results = _collect(out, [_prediction(args, c.name) | {"name": c.name} for c in cases], settings)
     summary = summarize(results)
     _write_tables(out, results, summary, settings, config.fscore_threshold)
     print(
@@ -137,16 +145,39 @@ def run(args: argparse.Namespace) -> int:
         f"({summary.placed}/{summary.objects} objects placed), {summary.errors} errors, "
         f"{len(cases) - len(results)} of {len(cases)} cases not yet evaluated"
     )
+    judged = results if args.collect else judged
+    if judged and all(r.error is not None for r in judged):
+        first = judged[0]
+        print(
+            f"mira-scene evaluate: error: every scene is an error ({len(judged)}), "
+            f"first {first.name}: {first.error}",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
-def _collect(out: Path, names: list[str], settings: dict):
-    """The records of ``names`` under ``out/scenes`` written with the same settings."""
+def _prediction(args: argparse.Namespace, name: str) -> dict:
+    """What a record of case ``name`` is keyed by: the absolute path of its scene file and the
+    run id its folder's ``poses.json`` records now (None: none, or unreadable)."""
+    from mirascene.manifest import POSES, recorded_run_id
+
+    pred = (Path(args.pred) / name / args.pred_file).resolve()
+    try:
+        rid = recorded_run_id(pred.parent / POSES)
+    except ValueError:  # the evaluation reports it as the scene's error
+        rid = None
+    return {"pred": str(pred), "run_id": rid}
+
+
+def _collect(out: Path, expected: list[dict], settings: dict):
+    """The records under ``out/scenes`` of the cases ``expected`` (``name``, ``pred``,
+    ``run_id``) written with the same settings for the same prediction and run."""
     from mirascene.evaluate.protocol import SceneResult
 
     results = []
-    for name in names:
-        path = out / "scenes" / f"{name}.json"
+    for want in expected:
+        path = out / "scenes" / f"{want['name']}.json"
         if not path.is_file():
             continue
         try:
@@ -154,8 +185,18 @@ def _collect(out: Path, names: list[str], settings: dict):
         except (OSError, ValueError) as err:
             print(f"warning: {path}: unreadable record ({err}); skipped", file=sys.stderr)
             continue
-        if record.get("settings") != settings:
+        if not isinstance(record, dict) or record.get("settings") != settings:
             print(f"warning: {path}: written with other settings; skipped", file=sys.stderr)
+            continue
+        if record.get("pred") != want["pred"]:
+            print(f"warning: {path}: a record of {record.get('pred')}; skipped", file=sys.stderr)
+            continue
+        if record.get("run_id") != want["run_id"]:
+            got = record.get("run_id")
+            print(
+                f"warning: {path}: a record of run {got}, not {want['run_id']}; skipped",
+                file=sys.stderr,
+            )
             continue
         results.append(SceneResult.from_dict(record["result"]))
     return results

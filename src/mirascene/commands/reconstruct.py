@@ -14,6 +14,11 @@ Stage results are kept in ``OUT/stages/`` (:mod:`mirascene.stages`): a rerun int
 mask); ``--force STAGE ...`` reruns those stages and every stage after them (give it after the
 case folder).
 
+Each case's ``--out`` folder is replaced as one set at the end (:mod:`mirascene.outputs`): files
+of an earlier run that this one does not write are gone, the stage cache is kept, and a failed
+or interrupted run (an error, Ctrl-C, a kill) leaves the folder as it was. ``poses.json``
+records the run id that every other file is checked against (:mod:`mirascene.manifest`).
+
 Exit status: 0 when the scene was written, even if some objects failed (an empty mask, too few
 correspondences): those are listed on stderr and carry their status in ``poses.json`` and
 ``report.json``. 1 for bad input, with a message naming the file; nothing is written then.
@@ -41,7 +46,11 @@ def register(sub) -> None:
     p.add_argument("--image", metavar="IMG", help="input image (instead of a case folder)")
     p.add_argument("--masks", nargs="+", metavar="MASK", help="one binary PNG per object")
     p.add_argument("--depth", metavar="FILE", help="depth map (.npy, or 16-bit .png)")
-    p.add_argument("--depth-scale", type=positive_float, default=1e-3, help="PNG depth unit")
+    p.add_argument(
+        "--depth-scale",
+        type=positive_float,
+        help="metres per depth unit, any format (default: 1 for .npy, 1e-3 for 16-bit PNG mm)",
+    )
     p.add_argument(
         "--depth-model",
         choices=("moge", "depth-anything"),
@@ -98,23 +107,27 @@ def run(args: argparse.Namespace) -> int:
     for j in args.shard.items(len(cases)):
         case_dir = cases[j]
         dest = out if len(cases) == 1 else out / case_dir.name
-        case = read_case(case_dir)
+        case = read_case(case_dir, gt=args.oracle)  # ground truth only for --oracle
         scene = SceneInput(case.image, case.masks, load_case_depth(case_dir))
         _summarise(case_dir.name, dest, reconstruct(args, scene, case, dest, model))
     return 0
 
 
 def reconstruct(args, scene, case, dest: Path, predictor=None) -> dict:
-    """Reconstruct ``scene`` into ``dest`` (stage cache ``dest/stages``); returns the report."""
-    from mirascene.outputs import write_reconstruction
+    """Reconstruct ``scene`` into ``dest`` (stage cache ``dest/stages``) as one set: in a fresh
+    folder beside it that replaces it at the end (:mod:`mirascene.transaction`), so that a
+    failed or interrupted run leaves ``dest`` as it was, cache included; returns the report."""
+    from mirascene.outputs import write_outputs
     from mirascene.pipeline import ReconstructionConfig, Reconstructor
+    from mirascene.transaction import replacing
 
     if predictor is None:
         predictor = build_predictor(args, scene, case)
     r = args.ccm_resolution or getattr(predictor, "ccm_resolution", 296)
     config = ReconstructionConfig(ccm_resolution=r, solver=args.solver)
-    rec = Reconstructor(predictor, config, cache_dir=dest / "stages", force=args.force)(scene)
-    return write_reconstruction(dest, scene, rec)
+    with replacing(dest) as tmp:
+        rec = Reconstructor(predictor, config, cache_dir=tmp / "stages", force=args.force)(scene)
+        return write_outputs(tmp, scene, rec)
 
 
 def build_predictor(args: argparse.Namespace, scene, case):

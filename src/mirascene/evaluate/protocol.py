@@ -366,12 +366,17 @@ def evaluate_case(
     it or ``poses``; :func:`~mirascene.evaluate.pairing.read_prediction`) against the case
     folder ``case_dir`` (``gt/scene_camera.glb``, ``gt/camera.json``, its camera). Objects the
     prediction lacks are scored at the worst-case values; only an unreadable or missing input
-    becomes the result's ``error`` (instead of an exception)."""
+    becomes the result's ``error`` (instead of an exception), and so does a prediction folder
+    whose files disagree with the run its ``poses.json`` records
+    (:func:`mirascene.manifest.check_folder`: a file of another run, a changed or missing
+    file)."""
     from mirascene.data.cases import read_case
     from mirascene.evaluate.pairing import read_prediction
+    from mirascene.manifest import check_folder
 
     case_dir, pred_scene = Path(case_dir), Path(pred_scene)
     try:
+        check_folder(pred_scene.parent if poses is None else Path(poses).parent)
         case = read_case(case_dir, strict_gt=False)
         if case.objects is None:
             raise ValueError(f"{case_dir / 'gt' / 'scene_camera.glb'}: missing")
