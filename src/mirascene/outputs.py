@@ -107,6 +107,7 @@ def write_outputs(folder: str | os.PathLike, scene: SceneInput, rec: Reconstruct
             for o in rec.objects
         ],
         "depth_source": d.source,
+        "depth_far_pixels": d.far_pixels,
     }
     write_text_atomic(out / REPORT, json.dumps(report, indent=2))
     return report

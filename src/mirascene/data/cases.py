@@ -19,13 +19,17 @@ does not exist or is complete; an interrupted write never leaves a case that rea
 killed mid-write may leave the hidden folder behind; :func:`find_cases` skips hidden folders.
 
 The release's cases may lack ``depth/`` or ``gt/``; :func:`read_case` then returns None for
-those parts.
+those parts. Depth marked valid but NaN, inf or ``<= 0`` reads as invalid; the depth is checked
+like a ``--depth`` file where it is used (:func:`mirascene.depth.load_case_depth`). Ground truth
+is read only when asked for (``gt=True``, the default), so a corrupt ``gt/`` cannot block a
+model-only run (``gt=False``).
 """
 
 from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -180,7 +184,10 @@ def write_case(root: str | os.PathLike, case: CaseData, overwrite: bool = True) 
 
 
 def read_case(
-    root: str | os.PathLike, depth_source: str | None = None, strict_gt: bool = True
+    root: str | os.PathLike,
+    depth_source: str | None = None,
+    strict_gt: bool = True,
+    gt: bool = True,
 ) -> CaseData:
     """Read and validate a case folder.
 
@@ -189,6 +196,9 @@ def read_case(
         depth_source: which ``depth/<source>/`` to read; default ``gt`` if present, else the
             only source present, else none (depth, pcm, valid None).
         strict_gt: passed to :func:`mirascene.export.read_scene_glb` as ``strict``.
+        gt: read the ground truth (``gt/scene_camera.glb`` and the ``c2w`` of
+            ``gt/camera.json``). False leaves ``objects`` and ``c2w`` None and reads neither
+            file, except ``gt/camera.json`` for the camera of a case without depth.
 
     Raises:
         ValueError: naming the offending file, for a missing file, an unreadable PNG / NPY /
@@ -213,6 +223,8 @@ def read_case(
         depth = _read_npy(folder / "depth.npy", (h, w), "float")
         pcm = _read_npy(folder / "camera_pts_map.npy", (h, w, 3), "float")
         valid = _read_npy(folder / "valid_mask.npy", (h, w), "bool")
+        with np.errstate(invalid="ignore"):
+            valid = valid & np.isfinite(depth) & (depth > 0) & np.isfinite(pcm).all(-1)
         k = _read_npy(folder / "intrinsics.npy", (3, 3), "float")
         _read_fov(folder / "fov_x_rad.txt")  # checked only: K is the camera's definition
         try:
@@ -221,15 +233,16 @@ def read_case(
             raise ValueError(f"{folder / 'intrinsics.npy'}: {err}") from err
 
     objects = c2w = None
-    gt = root / "gt"
-    if (gt / "camera.json").is_file():
-        gt_camera, c2w = _read_camera_json(gt / "camera.json", (h, w))
+    gt_dir = root / "gt"
+    if (gt_dir / "camera.json").is_file() and (gt or camera is None):
+        gt_camera, c2w = _read_camera_json(gt_dir / "camera.json", (h, w))
         camera = camera if camera is not None else gt_camera
-    if (gt / "scene_camera.glb").is_file():
-        objects = read_scene_glb(gt / "scene_camera.glb", strict=strict_gt)
+        c2w = c2w if gt else None
+    if gt and (gt_dir / "scene_camera.glb").is_file():
+        objects = read_scene_glb(gt_dir / "scene_camera.glb", strict=strict_gt)
         if len(objects) != len(masks):
             raise ValueError(
-                f"{gt / 'scene_camera.glb'}: {len(objects)} objects but {len(masks)} masks "
+                f"{gt_dir / 'scene_camera.glb'}: {len(objects)} objects but {len(masks)} masks "
                 f"in {root / 'input'}"
             )
     return CaseData(image, masks, depth, pcm, valid, camera, objects, c2w, source)
@@ -359,14 +372,22 @@ def _read_fov(path: Path) -> float:
 
 
 def _read_camera_json(path: Path, size: tuple[int, int]) -> tuple[PinholeCamera, np.ndarray | None]:
-    """Camera (``fx`` from ``fov_x``, ``fy`` from ``fov_y``, centre ``(W/2, H/2)``) and ``c2w``."""
+    """Camera (``fx`` from ``fov_x``, ``fy`` from ``fov_y``, centre ``(W/2, H/2)``) and ``c2w``;
+    ``H``, ``W`` must be JSON integers and ``fov_x``, ``fov_y`` numbers (else an error naming
+    the key)."""
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
-        h, w = int(record["H"]), int(record["W"])
-        fov_x, fov_y = float(record["fov_x"]), float(record["fov_y"])
-        c2w = None if record.get("c2w") is None else np.asarray(record["c2w"], dtype=np.float64)
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+    except (OSError, UnicodeDecodeError, ValueError) as err:
         raise ValueError(f"{path}: not a camera record with H, W, fov_x, fov_y ({err})") from err
+    if not isinstance(record, dict) or not {"H", "W", "fov_x", "fov_y"} <= record.keys():
+        got = sorted(record) if isinstance(record, dict) else type(record).__name__
+        raise ValueError(f"{path}: not a camera record with H, W, fov_x, fov_y (got {got})")
+    h, w = (_json_number(path, record, key, integer=True) for key in ("H", "W"))
+    fov_x, fov_y = (_json_number(path, record, key) for key in ("fov_x", "fov_y"))
+    try:
+        c2w = None if record.get("c2w") is None else np.asarray(record["c2w"], dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as err:
+        raise ValueError(f"{path}: c2w must be a finite 4 x 4 matrix ({err})") from err
     if (h, w) != size:
         raise ValueError(f"{path}: camera is {w} x {h}, image is {size[1]} x {size[0]}")
     if not (0 < fov_x < np.pi and 0 < fov_y < np.pi):
@@ -376,3 +397,14 @@ def _read_camera_json(path: Path, size: tuple[int, int]) -> tuple[PinholeCamera,
     k = intrinsics_from_fov(fov_x, w, h)
     k[1, 1] = h / (2 * np.tan(fov_y / 2))
     return PinholeCamera(k, w, h), c2w
+
+
+def _json_number(path: Path, record: dict, key: str, integer: bool = False) -> float | int:
+    """``record[key]`` as a finite number (an integer when ``integer``; booleans refused)."""
+    value = record[key]
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = ok and math.isfinite(value) and (not integer or float(value).is_integer())
+    if not ok:
+        kind = "an integer" if integer else "a finite number"
+        raise ValueError(f"{path}: {key} must be {kind}, got {value!r}")
+    return int(value) if integer else float(value)

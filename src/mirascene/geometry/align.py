@@ -7,8 +7,9 @@ One entry point, :func:`estimate_similarity`, fits ``dst ~ s R src + t`` (``src`
   of transformation parameters between two point patterns", TPAMI 1991), reflection-safe;
 - ``ransac``: the paper's procedure (Appendix "Robust Geometric Alignment"): subsample to
   ``N_max``, minimal samples of ``m`` pairs fitted in closed form, adaptive threshold
-  ``delta = alpha ||max(P) - min(P)||``, early stop for a success probability up to a hard
-  limit, then inlier refits (Fischler and Bolles, CACM 1981); the vectorised core is
+  ``delta = alpha ||max(P) - min(P)||`` over the points inside the far-outlier fences of
+  :func:`within_fences`, early stop for a success probability up to a hard limit, then inlier
+  refits (Fischler and Bolles, CACM 1981); the vectorised core is
   :mod:`mirascene.geometry.ransac`;
 - ``irls``: iteratively reweighted least squares with Huber weights (Holland and Welsch 1977),
   the paper's alternative solver.
@@ -57,12 +58,16 @@ def estimate_similarity(
         dst: ``(N, 3)`` camera points ``P_i``.
         method: ``"ransac"`` (the paper's default), ``"umeyama"`` or ``"irls"``.
         weights: optional ``(N,)`` non-negative per-pair weights (zero drops a pair).
-        threshold: absolute inlier threshold; default ``alpha ||max(P) - min(P)||``.
+        threshold: absolute inlier threshold; default :func:`adaptive_threshold`,
+            ``alpha ||max(P) - min(P)||`` over the camera points inside the fences.
         config: solver settings, default :class:`~mirascene.config.AlignConfig`.
         seed: RANSAC seed, default ``config.seed``.
 
     Returns:
-        A :class:`~mirascene.types.SimilarityFit`. Pairs with NaN or inf never take part.
+        A :class:`~mirascene.types.SimilarityFit`. Pairs with NaN or inf never take part;
+        pairs whose camera point lies outside the fences of :func:`within_fences` (far
+        outliers, e.g. a depth pixel at 65 m or 1e19 in a 1 m object) take no part in the
+        fit either, but count among the pairs scored (as outliers) in the fit's statistics.
         Too few usable pairs give status ``insufficient``, points that do not fix a rotation
         ``degenerate``; the transform is then the best finite estimate (or the identity).
         RANSAC draws samples until the early-stop bound for its best inlier ratio is met, at
@@ -87,11 +92,13 @@ def estimate_similarity(
     def fail(status: FitStatus, delta: float = 0.0) -> SimilarityFit:
         return summarize_fit(Sim3.identity(), src, dst, usable, delta, 0, 0, status, method)
 
-    if int(usable.sum()) < (cfg.sample_size if method == "ransac" else 3):
+    fitted = usable.copy()
+    fitted[usable] = within_fences(dst[usable])
+    if int(fitted.sum()) < (cfg.sample_size if method == "ransac" else 3):
         return fail("insufficient")
-    s_u, d_u = src[usable], dst[usable]
-    w_u = None if w is None else w[usable]
-    delta = threshold if threshold is not None else adaptive_threshold(d_u, cfg.alpha)
+    s_u, d_u = src[fitted], dst[fitted]
+    w_u = None if w is None else w[fitted]
+    delta = threshold if threshold is not None else _extent_threshold(d_u, cfg.alpha)
     # Every solver works in a normalised frame (centred, unit RMS): well scaled from 1e-150 to
     # 1e150, and float32 scoring in RANSAC keeps ample precision.
     frame = _Frame.of(s_u, d_u)
@@ -157,9 +164,53 @@ def _rms_radius(centred: np.ndarray) -> float:
     return m * math.sqrt(float(row_sqnorms(centred / m).mean())) if m > 0 else 0.0
 
 
+FENCE_QUANTILES = (0.05, 0.95)
+"""Per-axis quantiles ``q_lo, q_hi`` of the camera points that bound their central 90%."""
+FENCE_WIDTH = 1.0
+"""``k``: the fences stand ``k`` robust diagonals outside the central box (see
+:func:`within_fences`)."""
+
+
+def within_fences(dst: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: the finite camera points ``P_i`` inside the far-outlier fences.
+
+    With the per-axis quantiles ``q_lo = Q_0.05(P)``, ``q_hi = Q_0.95(P)`` and the robust
+    diagonal ``r = ||q_hi - q_lo||_2``, a point is kept when, on every axis ``j``,
+    ``q_lo_j - k r <= P_ij <= q_hi_j + k r`` (``k`` = :data:`FENCE_WIDTH` = 1). Up to 5% of
+    the points on either side of each axis can be anywhere without moving the fences, and an
+    object's own points (its central 90% plus one more diagonal on every side) are never cut,
+    so on data without far outliers every point is kept and the threshold is the paper's. The
+    fence is isotropic (``r``, not the axis's own range) so that a flat object is not cut
+    along its thin axis. A set of fewer than 2 points keeps every finite point.
+    """
+    dst = np.asarray(dst, dtype=np.float64)
+    keep = finite_rows(dst)
+    pts = dst[keep]
+    if len(pts) < 2:
+        return keep
+    q = np.stack([quantiles(np.ascontiguousarray(pts[:, j]), FENCE_QUANTILES) for j in range(3)])
+    lo, hi = q[:, 0], q[:, 1]
+    with np.errstate(over="ignore", invalid="ignore"):
+        r = FENCE_WIDTH * float(np.linalg.norm(hi - lo))
+        inside = ((pts >= lo - r) & (pts <= hi + r)).all(1)
+    keep[keep] = inside
+    return keep
+
+
 def adaptive_threshold(dst: np.ndarray, alpha: float) -> float:
-    """``delta = alpha ||max(P) - min(P)||_2``: the inlier threshold scaled by the diagonal of
-    the camera points' bounding box (scale-invariant for non-metric depth)."""
+    """``delta = alpha ||max(P') - min(P')||_2``: the inlier threshold scaled by the diagonal
+    of the bounding box of the camera points ``P'`` inside the fences of
+    :func:`within_fences` (scale-invariant for non-metric depth). Equal to the paper's
+    ``alpha ||max(P) - min(P)||`` when no point is a far outlier; a few far points (three
+    depth pixels at 65 m, one at 1e19, in a 1 m object) leave it unchanged."""
+    dst = np.asarray(dst, dtype=np.float64)
+    return _extent_threshold(dst[within_fences(dst)], alpha)
+
+
+def _extent_threshold(dst: np.ndarray, alpha: float) -> float:
+    """``alpha ||max(P) - min(P)||_2`` of points already fenced."""
+    if len(dst) == 0:
+        return 0.0
     lo, hi = column_extent(dst)
     return float(alpha * np.linalg.norm(hi - lo))
 
@@ -275,4 +326,5 @@ __all__ = [
     "residuals",
     "summarize_fit",
     "umeyama",
+    "within_fences",
 ]
