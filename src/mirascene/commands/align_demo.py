@@ -17,6 +17,7 @@ from mirascene.io import write_text_atomic
 
 
 def noise_level(text: str) -> str | float:
+    """``--noise``: ``paper`` or a non-negative Gaussian sigma."""
     if text == "paper":
         return text
     try:
@@ -29,6 +30,7 @@ def noise_level(text: str) -> str | float:
 
 
 def register(sub) -> None:
+    """Add ``align-demo`` to the ``mira-scene`` subparsers ``sub``."""
     demo = sub.add_parser(
         "align-demo",
         help="robust Sim(3) alignment on synthetic correspondences, every solver",
@@ -73,6 +75,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the demo: print both tables and, with ``--json``, write the summary."""
     from mirascene.alignment_demo import format_table, run_alignment_demo
 
     cfg = config_from_args(align_preset(args.preset), args)
@@ -95,10 +98,16 @@ def run(args: argparse.Namespace) -> int:
         write_text_atomic(
             args.json,
             json.dumps(
-                {"args": {k: v for k, v in vars(args).items() if k != "func"}, **summary},
+                {"args": _json_args(args), **summary},
                 indent=2,
                 default=str,
             ),
         )
         print(f"\nwrote {args.json}")
     return 0
+
+
+def _json_args(args: argparse.Namespace) -> dict:
+    """The command-line values of ``args`` for the JSON summary: the ``run`` callback that
+    ``register`` stores in the namespace is no argument and is left out."""
+    return {k: v for k, v in vars(args).items() if not callable(v)}

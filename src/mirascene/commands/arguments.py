@@ -48,6 +48,7 @@ def config_from_args(base, args: argparse.Namespace):
 
 
 def fraction(text: str) -> float:
+    """A number in [0, 1)."""
     value = float(text)
     if not 0.0 <= value < 1.0:
         raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1), got {text}")
@@ -55,6 +56,7 @@ def fraction(text: str) -> float:
 
 
 def positive_int(text: str) -> int:
+    """An integer >= 1."""
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
@@ -62,6 +64,7 @@ def positive_int(text: str) -> int:
 
 
 def positive_float(text: str) -> float:
+    """A number > 0."""
     value = float(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")

@@ -8,18 +8,22 @@
     RUN/vae/               pretrain / finetune: the frozen VAE (config.json + model.safetensors)
     RUN/state.pt           optimizer, scheduler, step, data position, RNG states
 
-``config.json`` has the layout of :func:`mirascene.model.checkpoint.save_pretrained`, so
+A run directory is a model folder (:mod:`mirascene.model.checkpoint`, the one reader of
+``config.json``, the weights and ``vae/``) with the training state beside it, so
 ``CoGenModel.from_pretrained(RUN)`` (or ``SparseStructureVAE.from_pretrained(RUN)``) loads a run
-as it is. Weights are safetensors; ``state.pt`` holds only tensors, numbers, strings, lists,
-tuples and dicts and is read with ``torch.load(weights_only=True)``. Every file is written to a
+as it is. This module adds only what is training's own: the run state, resuming and writing
+runs. Weights are safetensors; ``state.pt`` holds only tensors, numbers, strings, lists, tuples
+and dicts and is read with ``torch.load(weights_only=True)``. Every file is written to a
 temporary name and renamed; ``state.pt`` is written last and both it and the weights record the
 step, so a checkpoint interrupted half-way is detected, not silently mixed.
+
+The model-folder names (``CONFIG``, ``WEIGHTS``, ``VAE_DIR``, :func:`load_weights`,
+:func:`load_model_weights`, ...) stay importable from here.
 """
 
 from __future__ import annotations
 
 import io
-import json
 import os
 import random
 from dataclasses import dataclass
@@ -27,18 +31,26 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors import SafetensorError, safe_open
-from safetensors.torch import load_file, save_file
 
-from mirascene.io import write_bytes_atomic, write_text_atomic
+from mirascene.io import write_bytes_atomic
+from mirascene.model.checkpoint import CONFIG_NAME as CONFIG
+from mirascene.model.checkpoint import (
+    VAE_DIR,
+    folder_metadata,
+    load_config,
+    load_model_weights,
+    load_weights,
+    read_config,
+    require_file,
+    save_pretrained,
+    save_weights,
+)
+from mirascene.model.checkpoint import WEIGHTS_NAME as WEIGHTS
 from mirascene.model.config import config_from_dict, config_to_dict
 from mirascene.train.config import TrainConfig
 
-CONFIG = "config.json"
-WEIGHTS = "model.safetensors"
 EMA = "ema.safetensors"
 STATE = "state.pt"
-VAE_DIR = "vae"
 
 
 @dataclass(frozen=True)
@@ -83,13 +95,6 @@ def set_rng_state(state: dict) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def _save_weights(path: Path, state: dict, meta: dict) -> None:
-    tensors = {k: v.detach().contiguous().cpu() for k, v in state.items()}
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file(tensors, os.fspath(tmp), metadata={k: str(v) for k, v in meta.items()})
-    os.replace(tmp, path)
-
-
 def save_run(
     directory: str | os.PathLike,
     model: torch.nn.Module,
@@ -101,16 +106,13 @@ def save_run(
 ) -> None:
     """Write the run directory (see the module docstring); call on rank 0 only."""
     path = Path(directory)
-    path.mkdir(parents=True, exist_ok=True)
-    meta = {"class": type(model).__name__, "config_class": type(model_config).__name__}
-    body = {**meta, "config": config_to_dict(model_config), "train": config_to_dict(train_config)}
-    write_text_atomic(path / CONFIG, json.dumps(body, indent=2) + "\n")
+    step = state.step
+    train = {"train": config_to_dict(train_config)}
+    save_pretrained(model, model_config, path, step=step, extra=train)
     if vae is not None and not (path / VAE_DIR / WEIGHTS).exists():
         vae.save_pretrained(path / VAE_DIR)
-    step = {"step": state.step}
-    _save_weights(path / WEIGHTS, model.state_dict(), {**meta, **step})
     if ema is not None:
-        _save_weights(path / EMA, ema, {**meta, **step})
+        save_weights(path / EMA, ema, {**folder_metadata(model, model_config), "step": step})
     buffer = io.BytesIO()
     torch.save(
         {
@@ -126,28 +128,10 @@ def save_run(
     write_bytes_atomic(path / STATE, buffer.getvalue())
 
 
-def _require_file(path: Path) -> Path:
-    if not path.is_file():
-        raise ValueError(f"checkpoint file {path} is missing")
-    return path
-
-
 def read_run_config(directory: str | os.PathLike, train: bool = False) -> dict:
     """The parsed ``config.json`` of a run or model folder (keys ``class``, ``config_class``,
     ``config``; ``train`` too when asked for)."""
-    path = _require_file(Path(directory) / CONFIG)
-    try:
-        body = json.loads(path.read_text())
-        missing = [
-            k
-            for k in ("class", "config_class", "config", *(("train",) if train else ()))
-            if k not in body
-        ]
-        if missing:
-            raise KeyError(", ".join(missing))
-    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as err:
-        raise ValueError(f"checkpoint file {path} is corrupted: {err!r}") from None
-    return body
+    return read_config(directory, ("train",) if train else ())
 
 
 def train_config_of(directory: str | os.PathLike) -> TrainConfig:
@@ -156,41 +140,14 @@ def train_config_of(directory: str | os.PathLike) -> TrainConfig:
 
 
 def model_config_of(directory: str | os.PathLike, config_class: type):
-    """The model config (``config_class``) a run holds."""
-    body = read_run_config(directory)
-    if body.get("config_class") != config_class.__name__:
-        raise ValueError(
-            f"{directory} holds a {body.get('config_class')!r} config, not {config_class.__name__}"
-        )
-    return config_from_dict(config_class, body["config"])
-
-
-def load_weights(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
-    """Tensors and metadata of a safetensors file; a missing or unreadable file is a
-    ValueError naming it."""
-    path = _require_file(Path(path))
-    try:
-        tensors = load_file(os.fspath(path))
-        with safe_open(os.fspath(path), "pt") as f:
-            meta = f.metadata() or {}
-    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
-        raise ValueError(f"checkpoint file {path} is corrupted: {err}") from None
-    return tensors, meta
-
-
-def load_model_weights(module: torch.nn.Module, path: str | os.PathLike) -> int | None:
-    """Load ``path`` into ``module`` strictly; returns the step recorded in it (or ``None``)."""
-    tensors, meta = load_weights(path)
-    try:
-        module.load_state_dict(tensors, strict=True)
-    except RuntimeError as err:
-        raise ValueError(f"checkpoint file {path} does not fit the model: {err}") from None
-    return int(meta["step"]) if "step" in meta else None
+    """The model config (``config_class``) a run holds
+    (:func:`mirascene.model.checkpoint.load_config`)."""
+    return load_config(config_class, directory)
 
 
 def load_state(directory: str | os.PathLike) -> TrainingState:
     """The :class:`TrainingState` of a run (``torch.load(weights_only=True)``)."""
-    path = _require_file(Path(directory) / STATE)
+    path = require_file(Path(directory) / STATE)
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
         return TrainingState(
