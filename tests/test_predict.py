@@ -14,6 +14,7 @@ from mirascene.config import data_preset
 from mirascene.data.dataset import SampleDataset
 from mirascene.data.generate import generate
 from mirascene.depth import DepthMap
+from mirascene.geometry.crop import crop_image
 from mirascene.model import tiny
 from mirascene.model.flow import sample
 from mirascene.model.mot import CoGenModel
@@ -79,6 +80,9 @@ def test_prediction_is_the_sampler_on_the_training_batch(checkpoint, data):
 
     # reference: the training batch of the same sample, through the sampler and the decoders
     batch = {k: v[None] for k, v in data[0].items()}
+    # the crop's point map comes from the scene's depth (here a plane, not the rendered one)
+    pcm = crop_image(scene.depth.pcm, crop.box, "nearest")
+    batch["crop_pcm"] = torch.from_numpy(pcm).permute(2, 0, 1)[None]
     g = torch.Generator().manual_seed(7)
     with torch.no_grad():
         out = sample(model, model.encode_conditions(batch), generator=g)
@@ -98,6 +102,21 @@ def test_seeded_per_object_and_fingerprint(checkpoint, data):
     assert not np.array_equal(a.ccm, load_predictor(checkpoint, seed=4)(scene, crop, 0).ccm)
     assert p.fingerprint() == load_predictor(checkpoint, seed=3).fingerprint()
     assert p.fingerprint() != load_predictor(checkpoint, seed=3, steps=2).fingerprint()
+
+
+def test_prediction_sees_the_depth(checkpoint, data):
+    """The CCM stream reads the crop's normalised point map: another depth shape changes the
+    CCM, a similarity of the same points (depth x 2) does not."""
+    p = load_predictor(checkpoint, seed=3)
+    scene, crop = _scene_and_crop(data.sample(0))
+    h, w = scene.depth.depth.shape
+    tilted = 1.0 + np.linspace(0.0, 0.5, w, dtype=np.float32)[None].repeat(h, 0)
+    ccm = {}
+    for name, d in {"plane": tilted, "doubled": 2 * tilted, "flat": np.ones_like(tilted)}.items():
+        depth = DepthMap(d, np.ones((h, w), bool), scene.depth.camera, "test")
+        ccm[name] = p(SceneInput(scene.image, scene.masks, depth), crop, 0).ccm
+    np.testing.assert_allclose(ccm["doubled"], ccm["plane"], atol=1e-4)
+    assert np.abs(ccm["flat"] - ccm["plane"]).max() > 1e-3
 
 
 def test_other_crop_sizes_are_resized(checkpoint, data):

@@ -1,9 +1,9 @@
 """Stage ``predict`` with a trained model: :class:`ModelPredictor`.
 
 For one object it builds the conditions the model was trained on (the full image and mask, the
-object's crop and crop mask), draws one joint sample of the geometry latent and the CCM
-(:func:`mirascene.model.flow.sample`, seeded per object), decodes the latent with the
-sparse-structure VAE into a canonical occupancy and returns both as an
+object's crop, crop mask and crop point map from the scene's depth), draws one joint sample of
+the geometry latent and the CCM (:func:`mirascene.model.flow.sample`, seeded per object), decodes
+the latent with the sparse-structure VAE into a canonical occupancy and returns both as an
 :class:`~mirascene.types.ObjectPrediction`. The pose is *not* predicted here: the ``align``
 stage fits it to the scene's point map from the CCM.
 
@@ -28,11 +28,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mirascene.model.config import ModelConfig
+from mirascene.geometry.crop import crop_image
+from mirascene.model.checkpoint import CONFIG_NAME, VAE_DIR, WEIGHTS_NAME
 from mirascene.model.flow import sample
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
-from mirascene.train import checkpoint as ckpt
 from mirascene.types import ObjectCrop, ObjectPrediction
 
 DEFAULT_CHECKPOINT = Path(__file__).parent / "weights" / "tiny-ccm"
@@ -56,20 +56,20 @@ def load_checkpoint(
 ) -> tuple[CoGenModel, SparseStructureVAE]:
     """The co-generation model and its VAE from a checkpoint folder (default: the shipped one).
 
-    Raises ``ValueError`` naming the folder or file when it is missing, corrupted or does not
-    fit the model its ``config.json`` describes.
+    Both are read by :mod:`mirascene.model.checkpoint` (``from_pretrained``). Raises
+    ``ValueError`` naming the folder or file when it is missing, corrupted or does not fit the
+    model its ``config.json`` describes.
     """
     path = Path(DEFAULT_CHECKPOINT if directory is None else directory)
     if not path.is_dir():
         what = "the shipped checkpoint" if directory is None else "checkpoint folder"
         raise ValueError(f"{what} {path} does not exist")
-    model = CoGenModel(ckpt.model_config_of(path, ModelConfig))
-    ckpt.load_model_weights(model, path / ckpt.WEIGHTS)
-    vae_dir = path / ckpt.VAE_DIR
-    vae = SparseStructureVAE(ckpt.model_config_of(vae_dir, type(model.config.vae)))
-    ckpt.load_model_weights(vae, vae_dir / ckpt.WEIGHTS)
+    model = CoGenModel.from_pretrained(path)
+    vae = SparseStructureVAE.from_pretrained(path / VAE_DIR)
     if vae.config != model.config.vae:
-        raise ValueError(f"checkpoint file {vae_dir / ckpt.CONFIG} does not match the model's VAE")
+        raise ValueError(
+            f"checkpoint file {path / VAE_DIR / CONFIG_NAME} does not match the model's VAE"
+        )
     return model.eval(), vae.eval()
 
 
@@ -120,7 +120,7 @@ class ModelPredictor:
     ) -> ModelPredictor:
         path = Path(DEFAULT_CHECKPOINT if directory is None else directory)
         model, vae = load_checkpoint(directory)
-        files = [path / ckpt.WEIGHTS, path / ckpt.VAE_DIR / ckpt.WEIGHTS]
+        files = [path / WEIGHTS_NAME, path / VAE_DIR / WEIGHTS_NAME]
         return cls(model, vae, sampling, device, ":".join(file_digest(f) for f in files))
 
     @property
@@ -144,6 +144,9 @@ class ModelPredictor:
             "mask": _chw(np.asarray(scene.masks[index], np.float32)),
             "crop_image": _resize(_chw(crop.image), r, "bilinear"),
             "crop_mask": _resize(_chw(crop.mask.astype(np.float32)), r, "nearest"),
+            "crop_pcm": _resize(
+                _chw(crop_image(scene.depth.pcm, crop.box, "nearest")), r, "nearest"
+            ),
         }
         batch = {k: v.to(self.device) for k, v in batch.items()}
         generator = torch.Generator(self.device).manual_seed(self.sampling.seed + index)

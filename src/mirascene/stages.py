@@ -90,7 +90,7 @@ def stage_keys(scene, config, fingerprint: str) -> dict[str, list[str]]:
     masks = [digest(np.asarray(m, bool)) for m in scene.masks]
     own = (FORMAT, __version__, config.ccm_resolution, config.box_factor)
     crop = [digest("crop", own, image, m) for m in masks]
-    predict = [digest("predict", c, fingerprint) for c in crop]
+    predict = [digest("predict", c, depth, fingerprint) for c in crop]  # a model reads it
     paste = [digest("paste", p, m) for p, m in zip(predict, masks)]
     correspond = [digest("correspond", p, depth, config.correspondence) for p in paste]
     coupled = tuple(correspond) if config.solver == "joint" else ()  # the joint fit couples all

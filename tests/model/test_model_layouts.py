@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import replace
+
 import numpy as np
+import pytest
 import torch
 
 from mirascene.data.dataset import coord_cube_target, raw_pose_target
 from mirascene.geometry.transforms import random_rotation
 from mirascene.model import CCMLayout, CoGenModel, CoordCubeLayout, RawLayout
+from mirascene.model.layouts import normalized_point_map
 from mirascene.types import Sim3
 
 
@@ -42,7 +47,55 @@ def test_ccm_target_and_decode(micro, batch):
     assert float(stream.decode(torch.full_like(x0, 5.0)).max()) == 0.5
     assert torch.equal(stream.loss_mask(b), b["ccm_valid"].float())
     px = stream.pixels(b)
-    assert px.shape == (2, 4, 32, 32) and float(px[:, :3].min()) >= -1.0
+    assert px.shape == (2, 7, 32, 32) and float(px[:, :3].min()) >= -1.0
+    torch.testing.assert_close(px[:, 4:], normalized_point_map(b["crop_pcm"], b["crop_mask"]))
+    without = CCMLayout(dataclasses.replace(cfg, layout=replace(cfg.layout, ccm_point_map=False)))
+    assert without.pixels(b).shape == (2, 4, 32, 32)
+    torch.testing.assert_close(without.pixels(b), px[:, :4])
+    del b["crop_pcm"]
+    with pytest.raises(ValueError, match="crop_pcm"):
+        stream.pixels(b)
+
+
+def _slow_normalized(pcm: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Pixel by pixel: centroid and RMS radius of the masked valid points."""
+    out = np.zeros_like(pcm)
+    pts = [
+        (i, j)
+        for i in range(pcm.shape[1])
+        for j in range(pcm.shape[2])
+        if mask[0, i, j] and np.any(pcm[:, i, j] != 0)
+    ]
+    if not pts:
+        return out
+    p = np.array([pcm[:, i, j] for i, j in pts], np.float64)
+    m = p.mean(0)
+    rho = np.sqrt(np.mean(np.sum((p - m) ** 2, 1)))
+    for (i, j), q in zip(pts, p):
+        out[:, i, j] = (q - m) / (2 * rho)
+    return out
+
+
+def test_normalized_point_map_reference_and_invariance():
+    g = torch.Generator().manual_seed(3)
+    pcm = torch.randn(3, 3, 12, 12, generator=g) - torch.tensor([0.0, 0.0, 3.0])[:, None, None]
+    mask = torch.rand(3, 1, 12, 12, generator=g) > 0.4
+    pcm[0, :, :4] = 0.0  # invalid depth inside the mask does not count
+    mask[2] = False  # an empty mask gives zeros
+    got = normalized_point_map(pcm, mask)
+    for k in range(3):
+        want = _slow_normalized(pcm[k].numpy(), mask[k].numpy())
+        np.testing.assert_allclose(got[k].numpy(), want, atol=1e-5)
+    assert torch.all(got[2] == 0)
+    # a similarity of the points: scale and translation drop out, the rotation carries through
+    rot = torch.tensor(random_rotation(np.random.default_rng(0), 1)[0], dtype=torch.float32)
+    moved = (
+        torch.einsum("ij,bjhw->bihw", rot, pcm * 2.5)
+        + torch.tensor([1.0, -2.0, 0.5])[:, None, None]
+    )
+    moved = torch.where((pcm != 0).any(1, keepdim=True), moved, 0.0)
+    turned = torch.einsum("ij,bjhw->bihw", rot, got)
+    torch.testing.assert_close(normalized_point_map(moved, mask)[:2], turned[:2], atol=1e-4, rtol=0)
 
 
 def test_raw_target_round_trip(micro):

@@ -133,7 +133,12 @@ LAYOUT_SLICE = [-0.6104795, 0.031473, -0.1402777, -0.2339035, -0.4290524, 0.7779
 
 
 def test_seeded_forward_slice(micro, batch, perturbed):
-    model = _model(micro, perturbed)
+    # the slices predate LayoutConfig.ccm_point_map: they pin the RGB-only CCM stream
+    def rgb_only(**transformer):
+        cfg = micro(**transformer)
+        return dataclasses.replace(cfg, layout=dataclasses.replace(cfg.layout, ccm_point_map=False))
+
+    model = _model(rgb_only, perturbed)
     with torch.no_grad():
         cond = model.encode_conditions(batch(model.config, 1, seed=5))
         out = model(*_inputs(model, 1, seed=6), cond)

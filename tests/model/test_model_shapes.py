@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from mirascene.model import (
+    CCMLayout,
     CoGenModel,
     ModelConfig,
     MoTTransformer,
@@ -151,8 +152,12 @@ def test_config_validation(build):
 
 @pytest.mark.parametrize("cfg", [tiny(), paper()], ids=["tiny", "paper"])
 def test_ccm_patches_fit_through_the_width(cfg):
-    """A CCM token carries p^2 x 7 inputs (noisy CCM, crop RGB, mask) and p^2 x 3 outputs; a
-    width below the input count cannot pass the noise of x_t through (the samples keep pixel
-    noise, as the first tiny preset with patch 8 at width 128 showed)."""
+    """A CCM token carries p^2 x 3 noisy CCM values beside p^2 x K pixel conditions (RGB, mask
+    and, with ``ccm_point_map``, the normalised point map) and p^2 x 3 outputs. The noise of
+    x_t cannot be compressed: when the token's inputs outnumbered the width 3.5 to 1 (the first
+    tiny preset, patch 8 at width 128: 448 inputs) the samples kept pixel noise. So the noisy
+    values must fit in half the width, and all inputs within 1.25 widths."""
     p, width = cfg.layout.ccm_patch, cfg.transformer.width
-    assert p * p * 7 <= width and p * p * 3 <= width
+    k = CCMLayout(cfg).pixel_channels
+    assert p * p * 3 <= width // 2
+    assert p * p * (3 + k) <= 1.25 * width

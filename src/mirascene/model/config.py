@@ -111,6 +111,11 @@ class LayoutConfig:
     """3D patch of the Coord Cube stream (``(G / p)^3`` tokens)."""
     raw_tokens: int = 8
     """Tokens of the Raw stream, one per pose scalar ``(s, q_w, q_x, q_y, q_z, t_x, t_y, t_z)``."""
+    ccm_point_map: bool = False
+    """CCM only: concatenate the crop's point map, centred and scaled on its masked pixels
+    (:func:`mirascene.model.layouts.normalized_point_map`, 3 channels), to the pixels the CCM
+    stream tokenises beside the crop RGB and mask: the geometry cue of the input depth, pixel
+    aligned (``tiny``; the paper's CCM model sees the RGB crop only)."""
     point_map_patch: int = 8
     """Raw / Coord Cube only: patch of the convolution that turns the crop's point map into
     extra layout condition tokens (the geometry cue the paper gives the baselines)."""
@@ -258,7 +263,8 @@ def paper(layout: str = "ccm") -> ModelConfig:
 def tiny(layout: str = "ccm") -> ModelConfig:
     """Every mechanism at CPU size: occupancy 32^3 -> latent 8^3 x 8 (patch 2: 64 tokens), CCM
     32 / patch 4 (64 tokens), Coord Cube 32^3 / patch 4 (512 tokens), 4 x 128 x 4 MoT, a conv
-    encoder at 64 px (64 tokens per image, width 64).
+    encoder at 64 px (64 tokens per image, width 64), and the crop's normalised point map as
+    pixel-aligned input of the CCM stream (``ccm_point_map``).
 
     A CCM patch carries ``p^2 x 7`` input values (noisy CCM, crop RGB, crop mask) and ``p^2 x 3``
     output values; both must fit through the width, or the stream cannot pass the noise of
@@ -268,7 +274,9 @@ def tiny(layout: str = "ccm") -> ModelConfig:
         encoder=EncoderConfig(
             kind="conv", image_size=64, patch_size=8, hidden_size=64, layers=2, freeze=False
         ),
-        layout=LayoutConfig(kind=layout, ccm_resolution=32, ccm_patch=4, coord_cube_patch=4),
+        layout=LayoutConfig(
+            kind=layout, ccm_resolution=32, ccm_patch=4, coord_cube_patch=4, ccm_point_map=True
+        ),
         transformer=TransformerConfig(width=128, depth=4, heads=4, geometry_patch=2),
         flow=FlowConfig(steps=10),
     )

@@ -52,14 +52,41 @@ def _check(name: str, tensor: torch.Tensor, shape: tuple) -> None:
         raise ValueError(f"batch[{name!r}] has shape {tuple(tensor.shape)}, expected (B, *{shape})")
 
 
+def normalized_point_map(pcm: torch.Tensor, mask: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """The crop's point map centred and scaled on its masked valid pixels (a similarity-invariant
+    view of the visible surface).
+
+    With ``V = {u : mask(u) and P(u) != 0}``, ``m = mean_{u in V} P(u)`` and
+    ``rho = sqrt(mean_{u in V} |P(u) - m|^2)``: ``N(u) = (P(u) - m) / (2 rho)`` on ``V`` and 0
+    elsewhere. ``N`` is unchanged when every ``P(u)`` becomes ``s P(u) + t`` (``s > 0``) and turns
+    with ``P`` under a rotation; an empty ``V`` gives zeros.
+
+    Args:
+        pcm: ``(B, 3, R, R)`` scene points of the crop, 0 where invalid.
+        mask: ``(B, 1, R, R)`` object mask (bool or 0/1).
+
+    Returns:
+        ``(B, 3, R, R)`` float.
+    """
+    pcm = pcm.float()
+    valid = (mask.bool() & (pcm != 0).any(1, keepdim=True)).float()
+    n = valid.sum((2, 3), keepdim=True).clamp_min(1.0)
+    centre = (pcm * valid).sum((2, 3), keepdim=True) / n
+    d = (pcm - centre) * valid
+    rho = ((d**2).sum(1, keepdim=True).sum((2, 3), keepdim=True) / n).sqrt()
+    return d / (2 * rho + eps)
+
+
 class CCMLayout(nn.Module):
     """The CCM stream. ``x (B, 3, R, R)``; tokens from a stride-``p`` convolution over
-    ``[x, crop RGB * 2 - 1, crop mask]`` (7 channels), ``(R / p)^2`` of them in raster order;
+    ``[x, crop RGB * 2 - 1, crop mask]`` (7 channels; with ``ccm_point_map`` also the crop's
+    :func:`normalized_point_map`, 10 channels), ``(R / p)^2`` of them in raster order;
     un-patchified by a final adaLN layer. Target ``x0 = ccm_scale * C`` (0 where invalid), loss
     masked to ``ccm_valid``.
 
     Batch keys: ``ccm (B, 3, R, R)``, ``ccm_valid (B, 1, R, R)`` bool, ``crop_image
-    (B, 3, R, R)`` in ``[0, 1]``, ``crop_mask (B, 1, R, R)``.
+    (B, 3, R, R)`` in ``[0, 1]``, ``crop_mask (B, 1, R, R)``; with ``ccm_point_map`` also
+    ``crop_pcm (B, 3, R, R)`` (0 = invalid).
     """
 
     uses_point_map = False
@@ -70,7 +97,8 @@ class CCMLayout(nn.Module):
         self.resolution, self.patch, self.scale = lc.ccm_resolution, lc.ccm_patch, lc.ccm_scale
         self.grid = (self.resolution // self.patch,) * 2
         self.num_tokens = self.grid[0] * self.grid[1]
-        self.proj = nn.Conv2d(3 + 3 + 1, width, self.patch, stride=self.patch)
+        self.with_point_map = lc.ccm_point_map
+        self.proj = nn.Conv2d(3 + self.pixel_channels, width, self.patch, stride=self.patch)
         self.final = AdaLNFinal(width, self.patch**2 * 3)
 
     def sample_shape(self, batch_size: int) -> tuple[int, ...]:
@@ -80,15 +108,27 @@ class CCMLayout(nn.Module):
         """``(L, 2)`` token rows and columns ``(r, c)``."""
         return grid_positions(*self.grid)
 
+    @property
+    def pixel_channels(self) -> int:
+        """``K``: channels of :meth:`pixels` (4, or 7 with the point map)."""
+        return 7 if self.with_point_map else 4
+
     def pixels(self, batch: dict) -> torch.Tensor:
-        """``(B, 4, R, R)`` pixel-aligned condition: crop RGB in ``[-1, 1]`` and crop mask."""
+        """``(B, K, R, R)`` pixel-aligned condition: crop RGB in ``[-1, 1]``, crop mask and,
+        with ``ccm_point_map``, the crop's :func:`normalized_point_map`."""
         r = self.resolution
         _check("crop_image", batch["crop_image"], (3, r, r))
         _check("crop_mask", batch["crop_mask"], (1, r, r))
-        return torch.cat([batch["crop_image"] * 2 - 1, batch["crop_mask"].float()], dim=1)
+        parts = [batch["crop_image"] * 2 - 1, batch["crop_mask"].float()]
+        if self.with_point_map:
+            if "crop_pcm" not in batch:
+                raise ValueError("this CCM stream needs the crop's point map (batch['crop_pcm'])")
+            _check("crop_pcm", batch["crop_pcm"], (3, r, r))
+            parts.append(normalized_point_map(batch["crop_pcm"], batch["crop_mask"]))
+        return torch.cat(parts, dim=1)
 
     def embed(self, x: torch.Tensor, pixels: torch.Tensor | None) -> torch.Tensor:
-        """``x (B, 3, R, R)``, ``pixels (B, 4, R, R)`` -> ``(B, L, W)``."""
+        """``x (B, 3, R, R)``, ``pixels (B, K, R, R)`` -> ``(B, L, W)``."""
         if pixels is None:
             raise ValueError("the CCM stream needs the crop pixels (Conditions.pixels)")
         h = self.proj(torch.cat([x, pixels.to(x.dtype)], dim=1))
@@ -246,4 +286,5 @@ __all__ = [
     "CoordCubeLayout",
     "LayoutStream",
     "RawLayout",
+    "normalized_point_map",
 ]

@@ -49,6 +49,9 @@ class TrainConfig:
     ema_decay: float = 0.0
     """Decay of an exponential moving average of the weights, saved as ema.safetensors and
     used by validation (0: no EMA)."""
+    ema_warmup: bool = False
+    """Warm the EMA up: step ``k`` (from 0) uses ``min(ema_decay, (1 + k) / (10 + k))``, so the
+    average follows the fast early changes instead of lagging them for ~1 / (1 - decay) steps."""
     bf16: bool = True
     """bfloat16 autocast of the forward pass on CUDA; CPU always runs float32."""
     log_every: int = 100

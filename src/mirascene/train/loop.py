@@ -38,6 +38,7 @@ from mirascene.train import checkpoint as ckpt
 from mirascene.train.config import TrainConfig
 from mirascene.train.data import build_loader, check_sizes
 from mirascene.train.distributed import barrier, close_world, init_world, mean_over_world
+from mirascene.train.ema import ema_decay_at, update_ema
 from mirascene.train.metrics import MetricsLog
 from mirascene.train.preload import Preloaded, stage_keys
 from mirascene.train.validate import Validation, fit_mean_shape, validate_cogen, validate_vae
@@ -341,12 +342,7 @@ def train(
                 optimizer.step()
                 scheduler.step()
                 if ema is not None:
-                    with torch.no_grad():
-                        for k, v in model.state_dict().items():
-                            if v.dtype.is_floating_point:
-                                ema[k].lerp_(v, 1.0 - config.ema_decay)
-                            else:
-                                ema[k].copy_(v)
+                    update_ema(ema, model.state_dict(), ema_decay_at(config, step))
                 step += 1
                 position += config.batch_size
                 bar.update(1)
