@@ -6,16 +6,16 @@
 # docs/training-notes.md why the recipe is what it is. Each stage skips itself when its
 # weights exist, and a stage interrupted mid-run continues with --resume.
 #
-# Recipe (docs/training-notes.md): the co-generation stages run as two torchrun processes of
-# batch 8 (global batch 16) over the data preloaded into memory (latents encoded once), with a
-# constant learning rate after a short warm-up and an EMA of the weights (decay 0.999 for
-# pre-training, 0.99 for the short fine-tuning): the EMA weights are validated and shipped,
-# and a run of N steps is the same run stopped at N.
+# Recipe (docs/training-notes.md, experiment 3): the co-generation stages run as one process of
+# two threads and batch 16 (faster than two DDP processes on two cores) over the data preloaded
+# into memory (latents encoded once), with a constant learning rate after a short warm-up and a
+# warmed-up EMA of the weights (decay 0.999 for pre-training, 0.99 for the short fine-tuning):
+# the EMA weights are validated and shipped, and a run of N steps is the same run stopped at N.
 set -euo pipefail
 WORK=${1:-/tmp/mirascene-tiny}
 HELD_OUT=(chair lamp mug vase duck)     # families the checkpoint never sees (the demo uses them)
-export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
-PROCS=${PROCS:-2}                       # training processes (one per core)
+PROCS=${PROCS:-1}                       # training processes (torchrun when > 1)
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-$((PROCS > 1 ? 1 : 2))}  # threads per process
 mkdir -p "$WORK"
 t0=$SECONDS
 stamp() { echo "[$((SECONDS - t0)) s] $*"; }
@@ -55,17 +55,17 @@ stamp "vae"
     --val-samples 16 --val-every 200 --checkpoint-every 200 --log-every 25
 
 stamp "pretrain"
-stage "$WORK/pretrain" "${PRETRAIN_STEPS:-3000}" \
+stage "$WORK/pretrain" "${PRETRAIN_STEPS:-6000}" \
     --preset tiny --stage pretrain --layout ccm --data "$WORK/objects" \
     --val-data "$WORK/val-objects" --vae "$WORK/vae" \
-    --batch-size 8 --lr 4e-4 --final-lr 4e-4 --warmup-steps 200 --ema-decay 0.999 \
+    --batch-size 16 --lr 6e-4 --final-lr 6e-4 --warmup-steps 200 --ema-decay 0.999 --ema-warmup \
     --val-samples 16 --val-every 1000 --checkpoint-every 250 --log-every 25
 
 stamp "finetune"
 stage "$WORK/finetune" "${FINETUNE_STEPS:-500}" \
     --preset tiny --stage finetune --layout ccm --data "$WORK/scenes" \
     --val-data "$WORK/val-scenes" --init "$WORK/pretrain" \
-    --batch-size 8 --lr 2e-4 --final-lr 2e-4 --warmup-steps 50 --ema-decay 0.99 \
+    --batch-size 16 --lr 3e-4 --final-lr 3e-4 --warmup-steps 50 --ema-decay 0.99 --ema-warmup \
     --val-samples 16 --val-every 250 --checkpoint-every 250 --log-every 25
 
 stamp "done"
