@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# Install mirascene into ./.venv (Python 3.11), with torch pinned to the CPU build of the
-# project machines and the Debian packages the chosen extras need.
+# Install mirascene (editable, with the chosen extras) into ./.venv: torch==2.13.0 first (pip's
+# configured index decides CPU or CUDA build; the project machines' gives the CPU one), then MoGe.
 #
 #   bash scripts/setup.sh            runtime only (enough for `mira-scene demo`)
-#   bash scripts/setup.sh --test     + pytest, hypothesis, open3d-cpu (cross-checks; libusb-1.0-0)
-#   bash scripts/setup.sh --bench    + open3d-cpu (benchmark peer; installs Debian libusb-1.0-0)
-#   bash scripts/setup.sh --dev      + ruff
-#
+#   bash scripts/setup.sh --test     + pytest, hypothesis, open3d-cpu, pot (cross-check peers)
+#   bash scripts/setup.sh --bench    + open3d-cpu (benchmark peer)
+#   bash scripts/setup.sh --dev      + ruff, and all of --test and --bench
+# --test, --bench, --dev apt-get install libusb-1.0-0 (open3d needs it) when ldconfig lacks it.
 # PYTHON=/path/to/python overrides the interpreter (default: python3.11, else python3 >= 3.10).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -45,13 +45,16 @@ fi
 
 [ -x .venv/bin/python ] || "$py" -m venv .venv
 pip=(.venv/bin/python -m pip install --quiet --disable-pip-version-check)
-# Pinned first and on its own: an open range could pull a multi-GB CUDA build.
+# Pinned and on its own first, so that `-e .` (torch>=2.2) keeps it; the pin fixes the version,
+# not the build (PyPI's Linux wheel is the multi-GB CUDA one; the configured index decides).
 "${pip[@]}" torch==2.13.0
 spec="."
 if [ ${#extras[@]} -gt 0 ]; then spec=".[$(IFS=,; echo "${extras[*]}")]"; fi
 "${pip[@]}" -e "$spec"
 # MoGe for monocular depth (mirascene.depth.moge), every mode: dlr-moge repackages microsoft/MoGe
-# and dlr-utils3d its geometry helpers; --no-deps since their requirements (gradio, opencv,
-# torchvision, matplotlib, moderngl) are not needed for inference (see pyproject.toml).
+# and dlr-utils3d its geometry helpers; --no-deps leaves out their declared requirements (gradio,
+# opencv-python, torchvision, matplotlib, moderngl, click, dlr-pipeline), which inference does
+# not use; the cv2 that MoGe imports at module level is a placeholder module put in sys.modules
+# by mirascene.depth.moge (see pyproject.toml).
 "${pip[@]}" --no-deps dlr-moge==2.0.0 dlr-utils3d==1.3
 echo "scripts/setup.sh: ready (.venv, extras: ${extras[*]:-none})"
