@@ -107,8 +107,9 @@ def test_a_rerun_where_every_object_fails_leaves_none_of_the_old_outputs(source,
     outputs = {r for r in new if not r.startswith("stages/") and r != "report.json"}
     assert outputs == set(report["run"]["files"]) == set(folder_files(out)) - {"report.json"}
     assert check_folder(out) == report["run"]["id"]
-    assert all(report["stages"][s]["cached"] == list(range(n)) for s in ("crop", "predict"))
-    assert report["stages"]["correspond"]["computed"] == list(range(n))  # the depth changed
+    assert report["stages"]["crop"]["cached"] == list(range(n))
+    # the depth changed: the model reads it (the crop's point map), so predict runs again
+    assert all(report["stages"][s]["computed"] == list(range(n)) for s in ("predict", "correspond"))
     assert _hidden_beside(out) == []
 
 
