@@ -101,27 +101,8 @@ def meta(fused: bool) -> dict:
 
 
 def synthetic_batch(cfg, b: int, seed: int, device: torch.device) -> dict:
-    """Random tensors with the keys, shapes and dtypes of a collated ``SampleDataset`` batch
-    (as ``tests/model/conftest.make_batch``), at the ``paper`` sizes."""
-    g = torch.Generator(device).manual_seed(seed)
-    h, r = data_preset("paper").image_size, cfg.layout.ccm_resolution
-    n, cube = cfg.vae.resolution, cfg.layout.coord_cube_resolution
-    rand = lambda *shape: torch.rand(shape, generator=g, device=device)
-    randn = lambda *shape: torch.randn(shape, generator=g, device=device)
-    q = F.normalize(randn(b, 4), dim=1)
-    q = q * torch.where(q[:, :1] < 0, -1.0, 1.0)
-    return {
-        "image": rand(b, 3, h, h),
-        "mask": (rand(b, 1, h, h) > 0.5).float(),
-        "crop_image": rand(b, 3, r, r),
-        "crop_mask": (rand(b, 1, r, r) > 0.5).float(),
-        "ccm": rand(b, 3, r, r) - 0.5,
-        "ccm_valid": rand(b, 1, r, r) > 0.4,
-        "crop_pcm": randn(b, 3, r, r),
-        "occupancy": (rand(b, 1, n, n, n) > 0.9).float(),
-        "raw_pose": torch.cat([rand(b, 1) + 0.5, q, randn(b, 3)], dim=1),
-        "coord_cube": randn(b, cube**3, 3),
-    }
+    """:func:`common.synthetic_batch` at the ``paper`` data preset's view size."""
+    return common.synthetic_batch(cfg, b, seed, device, data_preset("paper").image_size)
 
 
 def sampling(device: torch.device) -> dict:

@@ -53,25 +53,8 @@ def count(module: torch.nn.Module) -> int:
 
 def fake_batch(cfg, b: int, device) -> dict:
     """Random tensors with the keys and shapes of a collated ``SampleDataset`` batch."""
-    g = torch.Generator(device=device).manual_seed(ARGS.seed)
-    h, r = 518 if cfg.encoder.image_size == 518 else 128, cfg.layout.ccm_resolution
-    n, cube = cfg.vae.resolution, cfg.layout.coord_cube_resolution
-
-    def rand(*shape):
-        return torch.rand(shape, generator=g, device=device)
-
-    return {
-        "image": rand(b, 3, h, h),
-        "mask": (rand(b, 1, h, h) > 0.5).float(),
-        "crop_image": rand(b, 3, r, r),
-        "crop_mask": (rand(b, 1, r, r) > 0.5).float(),
-        "ccm": rand(b, 3, r, r) - 0.5,
-        "ccm_valid": rand(b, 1, r, r) > 0.5,
-        "crop_pcm": rand(b, 3, r, r) * 4 - 2,
-        "occupancy": (rand(b, 1, n, n, n) > 0.9).float(),
-        "raw_pose": torch.cat([rand(b, 1) + 0.5, rand(b, 4), rand(b, 3)], 1),
-        "coord_cube": rand(b, cube**3, 3),
-    }
+    size = 518 if cfg.encoder.image_size == 518 else 128
+    return common.synthetic_batch(cfg, b, ARGS.seed, device, size)
 
 
 def meta_batch(cfg, b: int) -> dict:

@@ -13,35 +13,14 @@ import torch
 
 from mirascene.depth import DepthMap, make_camera
 from mirascene.geometry.crop import crop_object
-from mirascene.model import tiny
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
 from mirascene.pipeline import SceneInput
 from mirascene.predict import load_checkpoint, load_predictor
+from test_predict import _perturbed as perturbed
+from test_predict import micro  # the shrunk tiny config and seeded noise of those tests
 
 H = W = 48
-
-
-def micro():
-    """``tiny`` shrunk as in ``test_predict.py`` (3 sampling steps)."""
-    cfg = tiny()
-    return dataclasses.replace(
-        cfg,
-        vae=dataclasses.replace(cfg.vae, resolution=16, channels=(8, 16), middle_blocks=0),
-        encoder=dataclasses.replace(cfg.encoder, image_size=32, hidden_size=32, layers=1),
-        layout=dataclasses.replace(cfg.layout, ccm_resolution=32),
-        transformer=dataclasses.replace(cfg.transformer, width=64, depth=2, heads=4),
-        flow=dataclasses.replace(cfg.flow, steps=3),
-    )
-
-
-def perturbed(module, seed):
-    """Seeded noise on every parameter (zero-initialised heads would make every output 0)."""
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.add_(torch.randn(p.shape, generator=g) * 0.05)
-    return module
 
 
 def write_checkpoint(root, model_seed, vae_seed, cfg=None, vae_cfg=None):
