@@ -10,55 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mirascene.assets import AssetLibrary
 from mirascene.cli import main
-from mirascene.config import data_preset
-from mirascene.data.cases import find_cases, read_case
-from mirascene.data.generate import generate
-from mirascene.depth import load_case_depth
-from mirascene.pipeline import OraclePredictor
-
-
-@pytest.fixture(scope="module")
-def source(tmp_path_factory):
-    out = tmp_path_factory.mktemp("inputs")
-    library = AssetLibrary(sources=("procedural",))
-    generate("scenes", out, 1, data_preset("tiny"), library, seed=3, progress=False)
-    case_dir = find_cases(out / "cases")[0]
-    return read_case(case_dir), load_case_depth(case_dir)
-
-
-@pytest.fixture
-def files(source, tmp_path):
-    """The case as loose files: scene.png, mask_NNN.png, depth.npy (NaN where invalid), K.npy."""
-    case, depth = source
-    Image.fromarray(case.image).save(tmp_path / "scene.png")
-    for k, m in enumerate(case.masks):
-        Image.fromarray(m.astype(np.uint8) * 255).save(tmp_path / f"mask_{k:03d}.png")
-    np.save(tmp_path / "depth.npy", np.where(depth.valid, depth.depth, np.nan))
-    np.save(tmp_path / "K.npy", depth.camera.intrinsics)
-    return tmp_path
-
-
-@pytest.fixture
-def model(source, monkeypatch):
-    """A stub ``mirascene.predict`` whose ``load_predictor`` returns the case's oracle."""
-    case, depth = source
-    calls = []
-
-    def load_predictor(checkpoint=None, **kwargs):
-        calls.append({"checkpoint": checkpoint} | kwargs)
-        return OraclePredictor(
-            [o.mesh for o in case.objects],
-            [o.pose for o in case.objects],
-            depth,
-            occupancy_resolution=32,
-        )
-
-    stub = types.ModuleType("mirascene.predict")
-    stub.load_predictor = load_predictor
-    monkeypatch.setitem(sys.modules, "mirascene.predict", stub)
-    return calls
 
 
 def _args(files, *extra, masks=None):
@@ -102,7 +54,7 @@ def test_depth_model_is_wired(files, model, source, monkeypatch):
 
     def estimate_depth(kind, weights, image, fov_deg=None, intrinsics=None):
         calls.append((kind, weights, image.shape, fov_deg, intrinsics))
-        return source[1]
+        return source[2]
 
     stub = types.ModuleType("mirascene.depth.monocular")
     stub.estimate_depth = estimate_depth
@@ -111,7 +63,7 @@ def test_depth_model_is_wired(files, model, source, monkeypatch):
     args = [a for a in args if a not in ("--depth", str(files / "depth.npy"))]
     args = [a for a in args if a not in ("--intrinsics", str(files / "K.npy"))]
     assert main(args) == 0
-    assert calls == [("moge", "W", source[0].image.shape, 50.0, None)]
+    assert calls == [("moge", "W", source[1].image.shape, 50.0, None)]
 
 
 @pytest.mark.parametrize(

@@ -5,58 +5,15 @@ it was, and what a killed run left beside the folder is undone by the next run."
 
 import json
 import shutil
-import sys
-import types
 import uuid
 
-import numpy as np
 import pytest
-from PIL import Image
 
-from mirascene.assets import AssetLibrary
 from mirascene.cli import main
-from mirascene.config import data_preset
-from mirascene.data.cases import find_cases, read_case
-from mirascene.data.generate import generate
-from mirascene.depth import load_case_depth
 from mirascene.manifest import check_folder, folder_files
-from mirascene.pipeline import OraclePredictor
 from mirascene.stages import STAGES
 
-
-@pytest.fixture(scope="module")
-def source(tmp_path_factory):
-    out = tmp_path_factory.mktemp("inputs")
-    library = AssetLibrary(sources=("procedural",))
-    generate("scenes", out, 1, data_preset("tiny"), library, seed=3, progress=False)
-    case_dir = find_cases(out / "cases")[0]
-    return case_dir, read_case(case_dir), load_case_depth(case_dir)
-
-
-@pytest.fixture
-def files(source, tmp_path):
-    """The case as loose files (scene.png, mask_NNN.png, depth.npy, K.npy) in ``tmp_path``."""
-    _, case, depth = source
-    Image.fromarray(case.image).save(tmp_path / "scene.png")
-    for k, m in enumerate(case.masks):
-        Image.fromarray(m.astype(np.uint8) * 255).save(tmp_path / f"mask_{k:03d}.png")
-    np.save(tmp_path / "depth.npy", np.where(depth.valid, depth.depth, np.nan))
-    np.save(tmp_path / "K.npy", depth.camera.intrinsics)
-    return tmp_path
-
-
-@pytest.fixture(autouse=True)
-def model(source, monkeypatch):
-    """A stub ``mirascene.predict`` whose predictor is the case's oracle."""
-    _, case, depth = source
-
-    def load_predictor(checkpoint=None, **kwargs):
-        meshes, poses = [o.mesh for o in case.objects], [o.pose for o in case.objects]
-        return OraclePredictor(meshes, poses, depth, occupancy_resolution=32)
-
-    stub = types.ModuleType("mirascene.predict")
-    stub.load_predictor = load_predictor
-    monkeypatch.setitem(sys.modules, "mirascene.predict", stub)
+pytestmark = pytest.mark.usefixtures("model")  # the oracle predicts (conftest.py)
 
 
 def _args(files, out, camera=("--intrinsics", "K.npy")):
