@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -52,11 +53,14 @@ class DepthMap:
     far_pixels: int = 0
     """Pixels flagged invalid on reading as far outliers (see :func:`sanitize_depth`)."""
 
-    @property
+    @cached_property
     def pcm(self) -> np.ndarray:
-        """``(H, W, 3)`` float32 OpenGL camera-frame points; 0 where invalid."""
+        """``(H, W, 3)`` float32 OpenGL camera-frame points; 0 where invalid. Computed once per
+        depth map (every object's predict and oracle stage reads it) and read-only."""
         pts = unproject_depth(np.where(self.valid, self.depth, np.nan), self.camera.intrinsics)
-        return np.where(self.valid[..., None], pts, 0.0).astype(np.float32)
+        pcm = np.where(self.valid[..., None], pts, 0.0).astype(np.float32)
+        pcm.flags.writeable = False
+        return pcm
 
 
 def make_camera(
