@@ -38,7 +38,7 @@ common.pin_threads(ARGS.threads)
 
 import numpy as np
 
-from mirascene.alignment_demo import (
+from mirascene.demos.alignment import (
     COLUMNS,
     default_solvers,
     format_table,
@@ -46,9 +46,9 @@ from mirascene.alignment_demo import (
     single_object_trials,
     summarize,
 )
-from mirascene.config import AlignConfig
 from mirascene.geometry import adaptive_threshold, residuals
-from mirascene.types import Sim3
+from mirascene.geometry.config import AlignConfig
+from mirascene.geometry.types import Sim3
 
 
 def open3d_solver(cfg: AlignConfig, max_iterations: int):

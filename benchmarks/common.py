@@ -44,7 +44,7 @@ def machine(threads: int, **extra: str) -> dict:
 
 
 def write_json(path: str, result: dict) -> None:
-    from mirascene.io import write_text_atomic
+    from mirascene.formats.atomic import write_text_atomic
 
     write_text_atomic(path, json.dumps(result, indent=2, default=float))
 

@@ -54,7 +54,7 @@ from mirascene.evaluate import (
     trimmed_chamfer,
 )
 from mirascene.geometry.transforms import axis_angle_to_matrix, project_to_rotation, rotation_z
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 TOLERANCE = {
     "cd": 2e-4,
@@ -76,9 +76,9 @@ identical."""
 def make_scenes(count: int, objects: int, seed: int):
     """``(gt_objects, pred_objects, camera, c2w)`` per scene."""
     from mirascene.assets import AssetLibrary
-    from mirascene.config import data_preset
+    from mirascene.data.config import data_preset
     from mirascene.data.generate import make_view, view_case
-    from mirascene.export import SceneObject
+    from mirascene.formats.glb import SceneObject
 
     cfg = dataclasses.replace(data_preset("tiny"), scene_objects=(objects, objects), image_size=518)
     lib = AssetLibrary(sources=("procedural",))

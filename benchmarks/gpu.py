@@ -64,7 +64,7 @@ import torch.nn.functional as F
 from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.nn.parallel import DistributedDataParallel
 
-from mirascene.config import data_preset
+from mirascene.data.config import data_preset
 from mirascene.model import CoGenModel, SparseStructureVAE, paper, sample
 from mirascene.train import train_preset
 from mirascene.train.distributed import init_world, mean_over_world

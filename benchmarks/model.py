@@ -42,7 +42,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from mirascene.model import CoGenModel, Conditions, SparseStructureVAE, flow_loss, paper, tiny
-from mirascene.report import markdown_table
+from mirascene.vis.tables import markdown_table
 
 LAYOUTS = ("ccm", "raw", "coord_cube")
 

@@ -14,7 +14,8 @@ number beside its trivial peer measured in the same run.
    box 3D-IoU (the pipeline's correspondence filters and RANSAC, failed fits scoring 0) / the
    CCM-free pose (centroid, extent, upright rotation); and the share of failed fits.
 3. End to end: ``--scenes`` demo scenes (seeds 0..n-1, held-out families only) reconstructed by
-   ``mirascene.demo.run_demo`` with the model and with the oracle (ground-truth CCM and occupancy
+   ``mirascene.demos.scene.run_demo`` with the model and with the oracle (ground-truth CCM and
+   occupancy
    through the same later stages: the peer). Each ``scene.glb`` is scored as
    ``mira-scene evaluate`` scores it (``mirascene.evaluate.protocol.evaluate_case``, paper
    settings) and the scenes are averaged with ``summarize``; the table gives both runs, the
@@ -56,14 +57,14 @@ import torch
 from torch.utils.data import default_collate
 
 from mirascene.assets import AssetLibrary
-from mirascene.config import data_preset
+from mirascene.data.config import data_preset
 from mirascene.data.dataset import SampleDataset
 from mirascene.data.generate import generate
-from mirascene.demo import held_out_families, run_demo
+from mirascene.demos.scene import held_out_families, run_demo
 from mirascene.evaluate.protocol import METRICS, EvaluationConfig, evaluate_case, summarize
-from mirascene.predict import DEFAULT_CHECKPOINT, load_checkpoint
-from mirascene.report import markdown_table
+from mirascene.reconstruction.predict import DEFAULT_CHECKPOINT, load_checkpoint
 from mirascene.train.validate import fit_mean_shape, validate_cogen
+from mirascene.vis.tables import markdown_table
 
 HIGHER = {"fscore", "iou_3d", "iou_2d"}
 DEMO_EVALUATION = EvaluationConfig(samples=256, emd_samples=16, silhouettes=False)

@@ -1,23 +1,28 @@
 """The reconstruction pipeline on CPU: seconds per stage for one 5-object scene, model vs oracle.
 
 One seeded scene of 5 objects is rendered with the data engine, as the demo renders its case
-(:func:`mirascene.demo.render_demo_case`: the ``tiny`` data preset, families the checkpoint
+(:func:`mirascene.demos.scene.render_demo_case`: the ``tiny`` data preset, families the checkpoint
 held out of training), at ``--image-size`` pixels (default the preset's 128). It is
-reconstructed by :class:`mirascene.pipeline.Reconstructor` with two predictors, measured side
+reconstructed by :class:`mirascene.reconstruction.pipeline.Reconstructor` with two predictors,
+measured side
 by side in one run (their runs interleaved, so load on the machine hits both alike):
 
-- ``model``: :class:`mirascene.predict.ModelPredictor` from ``--checkpoint`` (default the
-  shipped :data:`mirascene.predict.DEFAULT_CHECKPOINT`; where that folder does not exist, a
+- ``model``: :class:`mirascene.reconstruction.predict.ModelPredictor` from ``--checkpoint``
+(default the
+  shipped :data:`mirascene.reconstruction.predict.DEFAULT_CHECKPOINT`; where that folder does not
+  exist, a
   seeded random-weight ``tiny`` CoGenModel + SparseStructureVAE checkpoint is built in the temp
   folder, and the JSON says so). Random weights run the same network as trained ones, so
   ``predict`` is timed alike, but the later stages see other inputs: few correspondences survive,
   fits fail, and the random VAE's occupancy gives big meshes (the JSON lists, per object, the
   status, correspondences and mesh faces);
-- ``oracle`` (the peer): :class:`mirascene.pipeline.OraclePredictor` with ``exact_mesh=False``
+- ``oracle`` (the peer): :class:`mirascene.reconstruction.pipeline.OraclePredictor` with
+``exact_mesh=False``
   at the model's occupancy resolution, so ``mesh`` runs marching cubes as it does for the model.
 
 Per predictor: ``--repeats`` cold runs, each into a fresh stage cache (every stage computed and
-stored), then the export stage (:func:`mirascene.outputs.write_reconstruction`); the stage
+stored), then the export stage (:func:`mirascene.reconstruction.outputs.write_reconstruction`); the
+stage
 seconds are ``Reconstruction.timings`` (a stage's compute plus its cache writes), the median over
 the cold runs is reported; ``total`` is the wall time of one reconstruction plus its export
 (it also holds the stage keys' hashing and the assembly). Then one warm rerun into the last cold
@@ -67,23 +72,29 @@ from pathlib import Path
 
 import torch
 
-from mirascene.config import data_preset
-from mirascene.data.cases import read_case
-from mirascene.demo import held_out_families, render_demo_case
+from mirascene.data.config import data_preset
+from mirascene.demos.scene import held_out_families, render_demo_case
 from mirascene.depth import load_case_depth
+from mirascene.formats.cases import read_case
 from mirascene.model import CoGenModel, SparseStructureVAE, tiny
-from mirascene.outputs import write_reconstruction
-from mirascene.pipeline import OraclePredictor, ReconstructionConfig, Reconstructor, SceneInput
-from mirascene.predict import DEFAULT_CHECKPOINT, ModelPredictor, SamplingConfig
-from mirascene.report import markdown_table
-from mirascene.stages import STAGES
+from mirascene.reconstruction.outputs import write_reconstruction
+from mirascene.reconstruction.pipeline import (
+    OraclePredictor,
+    ReconstructionConfig,
+    Reconstructor,
+    SceneInput,
+)
+from mirascene.reconstruction.predict import DEFAULT_CHECKPOINT, ModelPredictor, SamplingConfig
+from mirascene.reconstruction.stages import STAGES
+from mirascene.vis.tables import markdown_table
 
 PREDICTORS = ("model", "oracle")
 RANDOM_CHECKPOINT = "random tiny (no shipped checkpoint)"
 
 
 def random_checkpoint(root: Path) -> Path:
-    """A seeded random-weight ``tiny`` CCM checkpoint folder (as ``tests/test_demo.py`` builds)."""
+    """A seeded random-weight ``tiny`` CCM checkpoint folder (as ``tests/demos/test_scene.py``
+    builds)."""
     torch.manual_seed(ARGS.seed)
     cfg = tiny("ccm")
     model = CoGenModel(cfg)

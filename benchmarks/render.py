@@ -50,10 +50,11 @@ import time
 
 import numpy as np
 
+from mirascene.assets.types import PosedObject
 from mirascene.geometry.transforms import random_rotation
+from mirascene.geometry.types import PinholeCamera, Sim3
 from mirascene.render import camera_rays, render, render_depth
-from mirascene.report import markdown_table
-from mirascene.types import PinholeCamera, PosedObject, Sim3
+from mirascene.vis.tables import markdown_table
 
 CONDITIONS = (("single", 1, 256), ("single", 1, 518), ("scene", 5, 256), ("scene", 5, 518))
 FOV = np.deg2rad(50.0)

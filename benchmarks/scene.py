@@ -1,7 +1,8 @@
 """A whole scene through the geometric core: edge filter, correspondences and alignment.
 
 A 518 x 518 synthetic view of 10 box objects (z-buffered splatting from
-:func:`mirascene.synthetic.synthesize_scene`) goes through ``extract_scene_correspondences`` (one
+:func:`mirascene.demos.synthetic.synthesize_scene`) goes through ``extract_scene_correspondences``
+(one
 depth-edge score for the scene, Omega and the filter per object) and one RANSAC fit per object.
 Two conditions: an exact CCM (oracle) and a CCM corrupted by the paper's long-tailed error
 profile. There only about 15-25% of the pairs lie within the inlier threshold, so the early-stop
@@ -38,11 +39,11 @@ import time
 
 import numpy as np
 
-from mirascene.alignment_demo import box_corners
-from mirascene.config import AlignConfig
+from mirascene.demos.alignment import box_corners
+from mirascene.demos.synthetic import synthesize_scene
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import estimate_similarity, extract_scene_correspondences
-from mirascene.synthetic import synthesize_scene
+from mirascene.geometry.config import AlignConfig
 
 
 def solve_scene(scene, method: str):

@@ -49,8 +49,8 @@ from pathlib import Path
 
 import torch
 
-from mirascene.report import markdown_table
 from mirascene.train.metrics import read_metrics
+from mirascene.vis.tables import markdown_table
 
 STAGES = ("vae", "pretrain")
 SETUPS = (  # (loop, processes, threads per process, batch per process)
@@ -132,7 +132,7 @@ def main() -> None:
         worker(*ARGS.worker)
         return
     from mirascene.assets import AssetLibrary
-    from mirascene.config import data_preset
+    from mirascene.data.config import data_preset
     from mirascene.data.generate import generate
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -3,10 +3,13 @@
 # configured index decides CPU or CUDA build; the project machines' gives the CPU one), then MoGe.
 #
 #   bash scripts/setup.sh            runtime only (enough for `mira-scene demo`)
-#   bash scripts/setup.sh --test     + pytest, hypothesis, open3d-cpu, pot (cross-check peers)
+#   bash scripts/setup.sh --test     + pytest, hypothesis, open3d-cpu, pot (cross-check peers),
+#                                      viser, mujoco, coacd, and Debian's chromium (browser tests)
 #   bash scripts/setup.sh --bench    + open3d-cpu (benchmark peer)
 #   bash scripts/setup.sh --dev      + ruff, and all of --test and --bench
-# --test, --bench, --dev apt-get install libusb-1.0-0 (open3d needs it) when ldconfig lacks it.
+#   bash scripts/setup.sh --viewer   + viser (mira-scene view);  --physics  + mujoco, coacd
+# --test, --bench, --dev apt-get install libusb-1.0-0 (open3d needs it) when ldconfig lacks it,
+# and --test / --dev Debian's chromium when no chromium is on PATH.
 # PYTHON=/path/to/python overrides the interpreter (default: python3.11, else python3 >= 3.10).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,8 +19,10 @@ for arg in "$@"; do
   case "$arg" in
     --test) extras+=(test) ;;
     --bench) extras+=(bench) ;;
+    --viewer) extras+=(viewer) ;;
+    --physics) extras+=(physics) ;;
     --dev) extras+=(dev test bench) ;;
-    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
     *) echo "scripts/setup.sh: unknown option '$arg' (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -34,6 +39,9 @@ fi
 need_apt=()
 if [[ " ${extras[*]} " =~ " "(bench|test)" " ]] && ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   need_apt+=(libusb-1.0-0)  # open3d's native module links against it
+fi
+if [[ " ${extras[*]} " =~ " test " ]] && ! command -v chromium >/dev/null 2>&1; then
+  need_apt+=(chromium)  # the viewer's browser test
 fi
 if [ ${#need_apt[@]} -gt 0 ]; then
   sudo=""

@@ -7,6 +7,7 @@ The same check from a shell: ``pytest tests/test_imports.py``.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -14,10 +15,26 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = "mirascene"
 
-GEOMETRY_MAY_IMPORT_TODAY = {"mirascene.config": "AlignConfig, CorrespondenceConfig"}
-"""What ``mirascene.geometry`` imports today beyond its own modules and ``mirascene.types``:
-the alignment configs, which issue 17's layout change moves to the geometry layer. Delete an
-entry once geometry no longer needs it; nothing may be added."""
+LAYERS = (
+    ("mirascene.geometry",),
+    ("mirascene.config", "mirascene.formats"),
+    ("mirascene.vis",),
+    ("mirascene.assets",),
+    ("mirascene.render",),
+    ("mirascene.data", "mirascene.depth"),
+    ("mirascene.evaluate",),
+    ("mirascene.model",),
+    ("mirascene.train",),
+    ("mirascene.reconstruction",),
+    ("mirascene.demos",),
+    ("mirascene.cli",),
+)
+"""The packages from the bottom of the data flow to the top: a module may import its own
+package, its layer's other packages only where listed in :data:`SIDEWAYS`, and any lower layer;
+never a higher one."""
+
+SIDEWAYS = {("mirascene.formats", "mirascene.config"), ("mirascene.depth", "mirascene.data")}
+"""Imports between packages of one layer that are allowed (the other direction is not)."""
 
 
 def module_files(src: Path = SRC) -> dict[str, Path]:
@@ -97,9 +114,9 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_the_checker_sees_the_package_and_every_kind_of_import(graph):
-    assert len(graph) > 50 and "mirascene.cli" in graph
+    assert len(graph) > 50 and "mirascene.cli.app" in graph
     # an import inside a function, and a module-level one
-    assert "mirascene.alignment_demo" in graph["mirascene.commands.align_demo"]
+    assert "mirascene.demos.alignment" in graph["mirascene.cli.align_demo"]
     assert "mirascene.model.checkpoint" in graph["mirascene.model.vae"]
 
 
@@ -131,38 +148,61 @@ def test_no_import_cycle_between_modules(graph):
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
-def _imports_under(graph, package: str) -> dict[str, set[str]]:
-    return {m: deps for m, deps in graph.items() if m == package or m.startswith(package + ".")}
+def layer_of(module: str) -> tuple[int, str]:
+    """``(layer index, package)`` of a module of :data:`LAYERS`."""
+    for i, packages in enumerate(LAYERS):
+        for package in packages:
+            if module == package or module.startswith(package + "."):
+                return i, package
+    raise KeyError(module)
 
 
-def test_geometry_imports_only_geometry_and_types(graph):
-    allowed = {"mirascene.types", *GEOMETRY_MAY_IMPORT_TODAY}
+def test_every_module_has_a_layer(graph):
+    missing = []
+    for module in graph:
+        if module == PACKAGE:
+            continue
+        try:
+            layer_of(module)
+        except KeyError:
+            missing.append(module)
+    assert not missing, f"modules outside every layer of LAYERS: {missing}"
+
+
+def test_the_top_level_holds_only_packages_and_the_config_base():
+    top = sorted(p.name for p in (SRC / PACKAGE).glob("*.py"))
+    assert top == ["__init__.py", "config.py"]
+
+
+def test_geometry_imports_nothing_of_the_project_but_itself(graph):
     bad = {
         (m, d)
-        for m, deps in _imports_under(graph, "mirascene.geometry").items()
+        for m, deps in graph.items()
+        if m.startswith("mirascene.geometry")
         for d in deps
-        if d not in allowed and not d.startswith("mirascene.geometry")
+        if not d.startswith("mirascene.geometry")
     }
-    assert not bad, f"geometry imports higher layers: {sorted(bad)}"
+    assert not bad, f"geometry imports other layers: {sorted(bad)}"
 
 
-@pytest.mark.parametrize(
-    "low, high",
-    [
-        ("mirascene.model", "mirascene.train"),
-        ("mirascene.model", "mirascene.predict"),
-        ("mirascene.model", "mirascene.commands"),
-        ("mirascene.model", "mirascene.cli"),
-        ("mirascene.predict", "mirascene.train"),
-        ("mirascene.train", "mirascene.commands"),
-        ("mirascene.train", "mirascene.cli"),
-    ],
-)
-def test_lower_layers_never_import_higher_ones(graph, low, high):
-    bad = {
-        (m, d)
-        for m, deps in _imports_under(graph, low).items()
-        for d in deps
-        if d == high or d.startswith(high + ".")
-    }
-    assert not bad, f"{low} imports {high}: {sorted(bad)}"
+def test_lower_layers_never_import_higher_ones(graph):
+    bad = []
+    for module, deps in graph.items():
+        if module == PACKAGE:
+            continue
+        low, low_pkg = layer_of(module)
+        for dep in deps:
+            high, high_pkg = layer_of(dep)
+            if high > low or (
+                high == low and low_pkg != high_pkg and (low_pkg, high_pkg) not in SIDEWAYS
+            ):
+                bad.append(f"{module} -> {dep}")
+    assert not bad, "imports up the layers:\n" + "\n".join(sorted(bad))
+
+
+def test_the_layer_check_catches_an_upward_import():
+    graph = {"mirascene.model.vae": {"mirascene.train.loop"}, "mirascene.train.loop": set()}
+    with pytest.raises(
+        AssertionError, match=re.escape("mirascene.model.vae -> mirascene.train.loop")
+    ):
+        test_lower_layers_never_import_higher_ones(graph)

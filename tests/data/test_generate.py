@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from mirascene.assets import AssetLibrary
-from mirascene.config import data_preset
-from mirascene.data.cases import find_cases, read_case
+from mirascene.config import Shard
+from mirascene.data.config import data_preset
 from mirascene.data.dataset import SampleDataset, coord_cube_target, raw_pose_target
 from mirascene.data.generate import generate, make_view
 from mirascene.data.shards import read_index
 from mirascene.data.views import object_samples
+from mirascene.formats.cases import find_cases, read_case
 from mirascene.geometry.transforms import quaternion_to_matrix
 from mirascene.geometry.voxels import voxel_centers, voxelize
-from mirascene.shard import Shard
 
 CFG = data_preset("tiny")
 LIB = AssetLibrary(sources=("procedural",))

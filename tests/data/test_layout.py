@@ -14,7 +14,7 @@ from mirascene.data.layout import (
     place_on_ground,
 )
 from mirascene.geometry.transforms import random_rotation
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 
 @given(seed=st.integers(0, 2**32 - 1))

@@ -8,22 +8,19 @@ import trimesh
 from PIL import Image
 
 import mirascene.data.preview as preview_mod
-from mirascene.data.cases import CaseData
 from mirascene.data.preview import (
     PANELS,
     VIRIDIS_ANCHORS,
     PreviewRow,
     ccm_from_pcm,
-    ccm_overlay,
-    ccm_to_rgb,
     contact_sheet,
-    depth_to_rgb,
-    masks_to_rgb,
     sheet_size,
 )
-from mirascene.export import SceneObject
+from mirascene.formats.cases import CaseData
+from mirascene.formats.glb import SceneObject
 from mirascene.geometry import unproject_depth
-from mirascene.types import PinholeCamera, Sim3
+from mirascene.geometry.types import PinholeCamera, Sim3
+from mirascene.vis.colors import ccm_overlay, ccm_to_rgb, depth_to_rgb, masks_to_rgb
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 

@@ -14,8 +14,9 @@ from mirascene.data.shards import (
     write_manifest,
     write_sample,
 )
+from mirascene.data.types import ObjectSample
 from mirascene.geometry.transforms import random_rotation
-from mirascene.types import CropBox, ObjectSample, PinholeCamera, Sim3
+from mirascene.geometry.types import CropBox, PinholeCamera, Sim3
 
 
 def make_sample(seed=0, h=24, r=8, n=8):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mirascene.cli import build_parser
-from mirascene.commands.reconstruct import read_inputs
+from mirascene.cli.app import build_parser
+from mirascene.cli.reconstruct import read_inputs
 from mirascene.depth import load_depth, load_pcm, make_camera
 from mirascene.depth.files import FAR_DEPTH_FACTOR, FAR_DEPTH_PERCENTILE, sanitize_depth
 from mirascene.geometry.camera import unproject_depth

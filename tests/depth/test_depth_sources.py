@@ -59,9 +59,9 @@ def test_point_map_recovers_the_intrinsics(tmp_path):
 
 def test_case_folder_depth(tmp_path):
     from mirascene.assets import AssetLibrary
-    from mirascene.config import data_preset
-    from mirascene.data.cases import find_cases, read_case
+    from mirascene.data.config import data_preset
     from mirascene.data.generate import generate
+    from mirascene.formats.cases import find_cases, read_case
 
     generate(
         "scenes",

@@ -6,13 +6,13 @@ import pytest
 import trimesh
 
 from mirascene.assets import AssetLibrary
-from mirascene.config import data_preset
-from mirascene.data.cases import find_cases, read_case
+from mirascene.data.config import data_preset
 from mirascene.data.generate import generate
-from mirascene.export import SceneObject
+from mirascene.formats.cases import find_cases, read_case
+from mirascene.formats.glb import SceneObject
 from mirascene.geometry.transforms import rotation_z
+from mirascene.geometry.types import PinholeCamera, Sim3
 from mirascene.render.environment import level_camera_pose
-from mirascene.types import PinholeCamera, Sim3
 
 
 @pytest.fixture(scope="module")

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from mirascene.assets import AssetLibrary
-from mirascene.commands import evaluate
-from mirascene.config import data_preset
-from mirascene.data.cases import find_cases, read_case
+from mirascene.cli import evaluate
+from mirascene.data.config import data_preset
 from mirascene.data.generate import generate
-from mirascene.export import write_scene_glb
-from mirascene.types import Sim3
+from mirascene.formats.cases import find_cases, read_case
+from mirascene.formats.glb import write_scene_glb
+from mirascene.geometry.types import Sim3
 
 PAPER_ORDER = ["CD ↓", "FS@0.1 ↑", "EMD ↓", "3D-IoU ↑", "ICP-Rot ↓", "2D-IoU ↑", "ADD-S ↓"]
 COLUMNS = ["cd", "fscore", "emd", "iou_3d", "icp_rot", "iou_2d", "add_s"]

@@ -25,7 +25,7 @@ from mirascene.evaluate.metrics import (
     sample_surface,
 )
 from mirascene.geometry.transforms import axis_angle_to_matrix, rotation_z
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 
 def test_aabb_iou_hand_cases():

@@ -4,11 +4,12 @@ ground-truth objects by id whatever their order, and missing ids are objects not
 import numpy as np
 import pytest
 
+from mirascene.assets.types import PosedObject
 from mirascene.evaluate.correspondence import evaluate_correspondence
 from mirascene.evaluate.pairing import object_id, object_ids, pair_objects
-from mirascene.export import SceneObject
+from mirascene.formats.glb import SceneObject
+from mirascene.geometry.types import Sim3
 from mirascene.render import render
-from mirascene.types import PosedObject, Sim3
 
 
 class _Named:

@@ -22,9 +22,9 @@ from mirascene.evaluate.protocol import (
     evaluation_frame,
     summarize,
 )
-from mirascene.export import SceneObject, write_scene_glb
+from mirascene.formats.glb import SceneObject, write_scene_glb
 from mirascene.geometry.transforms import rotation_z
-from mirascene.types import PinholeCamera, Sim3
+from mirascene.geometry.types import PinholeCamera, Sim3
 
 FAST = EvaluationConfig(samples=2048, emd_samples=256)
 

@@ -13,13 +13,12 @@ from PIL import Image
 from scipy.ndimage import binary_erosion
 
 from mirascene.assets import AssetLibrary
-from mirascene.cli import main
-from mirascene.commands import evaluate
-from mirascene.config import data_preset
-from mirascene.data.cases import find_cases
+from mirascene.cli import evaluate, main
+from mirascene.data.config import data_preset
 from mirascene.data.generate import generate
 from mirascene.evaluate.protocol import EvaluationConfig, evaluate_case
-from mirascene.manifest import check_folder, recorded_run_id
+from mirascene.formats.cases import find_cases
+from mirascene.formats.manifest import check_folder, recorded_run_id
 
 FAST = EvaluationConfig(samples=512, emd_samples=64, silhouettes=False)
 

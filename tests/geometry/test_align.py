@@ -7,14 +7,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mirascene.alignment_demo import box_corners
-from mirascene.config import AlignConfig
+from mirascene.demos.alignment import box_corners
+from mirascene.demos.synthetic import synthesize_correspondences
 from mirascene.evaluate.metrics import pose_error
 from mirascene.geometry import estimate_similarity, ransac_iterations, umeyama
+from mirascene.geometry.config import AlignConfig
 from mirascene.geometry.ransac import _count_inliers, _score_coefficients, _score_features
 from mirascene.geometry.transforms import random_rotation, rotation_angle
-from mirascene.synthetic import synthesize_correspondences
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 METHODS = ("umeyama", "ransac", "irls")
 

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from mirascene.config import CorrespondenceConfig
 from mirascene.geometry.camera import intrinsics_from_fov, unproject_depth
+from mirascene.geometry.config import CorrespondenceConfig
 from mirascene.geometry.correspondences import (
     depth_edge_score,
     extract_correspondences,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -16,7 +17,7 @@ from mirascene.geometry.crop import (
     mask_bbox,
     paste_crop,
 )
-from mirascene.types import CropBox
+from mirascene.geometry.types import CropBox
 
 
 def _near_integer(x: np.ndarray, tol: float = 1e-9) -> np.ndarray:
@@ -166,17 +167,12 @@ def test_bilinear_crop_of_linear_ramp(h, w, x0, y0, size, resolution, coef):
     assert (out[~inside] == 0).all()
 
 
-def test_crop_box_json_round_trip(tmp_path):
+def test_crop_box_json_round_trip():
     mask = np.zeros((50, 70), bool)
     mask[10:23, 31:60] = True
     box = crop_box_from_mask(mask, 296)
-    path = tmp_path / "sub" / "crop.json"
-    box.save(path)
-    loaded = CropBox.load(path)
+    loaded = CropBox.from_dict(json.loads(json.dumps(box.to_dict())))
     assert loaded == box
-    (tmp_path / "bad.json").write_text("{not json")
-    with pytest.raises(ValueError, match="not a crop record"):
-        CropBox.load(tmp_path / "bad.json")
 
 
 def test_crop_object_uint8_and_mask():

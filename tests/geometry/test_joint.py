@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from mirascene.demos.synthetic import random_pose, synthesize_correspondences
 from mirascene.geometry import estimate_similarity
 from mirascene.geometry.joint import estimate_joint_similarity, fit_given_up
 from mirascene.geometry.transforms import random_rotation, rotation_angle, rotation_between
-from mirascene.synthetic import random_pose, synthesize_correspondences
 
 EZ = np.array([0.0, 0.0, 1.0])
 

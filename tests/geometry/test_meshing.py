@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 import trimesh
 
+from mirascene.assets.types import PosedObject
 from mirascene.geometry.meshing import occupancy_to_mesh, project_vertex_colors
+from mirascene.geometry.types import PinholeCamera, Sim3
 from mirascene.geometry.voxels import voxelize
 from mirascene.render import Background, render
-from mirascene.types import PinholeCamera, PosedObject, Sim3
 
 
 def test_sphere_volume_and_radius():

@@ -10,9 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from mirascene.config import AlignConfig
+from mirascene.demos.synthetic import synthesize_correspondences
 from mirascene.geometry import estimate_similarity, ransac_iterations
 from mirascene.geometry.closed_form import umeyama
+from mirascene.geometry.config import AlignConfig
 from mirascene.geometry.ransac import (
     edge_consistent,
     edge_stages,
@@ -21,7 +22,6 @@ from mirascene.geometry.ransac import (
     stop_in_batch,
 )
 from mirascene.geometry.transforms import random_rotation, rotation_angle
-from mirascene.synthetic import synthesize_correspondences
 
 M, P = 6, 0.99
 

@@ -7,11 +7,11 @@ points, computed here with plain NumPy; the reference pose is the synthetic trut
 import numpy as np
 import pytest
 
-from mirascene.config import AlignConfig
+from mirascene.demos.synthetic import synthesize_correspondences
 from mirascene.geometry import estimate_similarity
 from mirascene.geometry.align import adaptive_threshold, within_fences
+from mirascene.geometry.config import AlignConfig
 from mirascene.geometry.transforms import rotation_angle
-from mirascene.synthetic import synthesize_correspondences
 
 ALPHA = AlignConfig().alpha
 

@@ -13,7 +13,7 @@ from safetensors import safe_open
 
 from mirascene.model import CoGenModel, SparseStructureVAE
 from mirascene.model import checkpoint as mc
-from mirascene.predict import load_checkpoint
+from mirascene.reconstruction.predict import load_checkpoint
 from mirascene.train import checkpoint as tc
 from mirascene.train import train_preset
 

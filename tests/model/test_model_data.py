@@ -7,7 +7,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from mirascene.assets import AssetLibrary
-from mirascene.config import data_preset
+from mirascene.data.config import data_preset
 from mirascene.data.dataset import SampleDataset
 from mirascene.data.generate import generate
 from mirascene.model import CoGenModel, SparseStructureVAE, flow_loss, sample, tiny

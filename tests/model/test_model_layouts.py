@@ -11,9 +11,9 @@ import torch
 
 from mirascene.data.dataset import coord_cube_target, raw_pose_target
 from mirascene.geometry.transforms import random_rotation
+from mirascene.geometry.types import Sim3
 from mirascene.model import CCMLayout, CoGenModel, CoordCubeLayout, RawLayout
 from mirascene.model.layouts import normalized_point_map
-from mirascene.types import Sim3
 
 
 class _Posed:

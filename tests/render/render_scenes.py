@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from mirascene.assets.types import PosedObject
 from mirascene.geometry.transforms import random_rotation
-from mirascene.types import PinholeCamera, PosedObject, Sim3
+from mirascene.geometry.types import PinholeCamera, Sim3
 
 MESH_KINDS = ("box", "icosphere", "cylinder")
 

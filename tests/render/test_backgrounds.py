@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from render_scenes import small_camera
 
+from mirascene.assets.types import PosedObject
+from mirascene.geometry.types import Sim3
 from mirascene.render import Background, ground_plane, level_camera_pose, render
-from mirascene.types import PosedObject, Sim3
 
 A, B = (0.1, 0.2, 0.3), (0.9, 0.7, 0.5)
 

@@ -7,7 +7,9 @@ import pytest
 import trimesh
 from render_scenes import canonical_mesh, random_scene, small_camera
 
+from mirascene.assets.types import PosedObject
 from mirascene.geometry.camera import project_points, unproject_depth
+from mirascene.geometry.types import PinholeCamera, Sim3
 from mirascene.render import (
     Background,
     camera_rays,
@@ -17,7 +19,6 @@ from mirascene.render import (
     render,
     render_depth,
 )
-from mirascene.types import PinholeCamera, PosedObject, Sim3
 
 
 def quad(z: float, half: float = 10.0, flip: bool = False) -> trimesh.Trimesh:

@@ -8,8 +8,9 @@ import trimesh
 from PIL import Image
 from render_scenes import small_camera
 
+from mirascene.assets.types import PosedObject
+from mirascene.geometry.types import Sim3
 from mirascene.render import GREY, lambert, render, sample_texture, surface_albedo
-from mirascene.types import PosedObject, Sim3
 
 QUADRANTS = {  # texture quadrant (image rows top-down) -> colour
     "top_left": (1.0, 0.0, 0.0),

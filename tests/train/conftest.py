@@ -49,7 +49,7 @@ def micro_train(stage: str = "pretrain", layout: str = "ccm", **changes):
 def make_data(out, count: int = 4, seed: int = 0, preset: str = "micro") -> str:
     """``count`` object views (procedural assets) at the micro sizes (or ``tiny``'s)."""
     from mirascene.assets import AssetLibrary
-    from mirascene.config import data_preset
+    from mirascene.data.config import data_preset
     from mirascene.data.generate import generate
 
     cfg = data_preset("tiny")

@@ -9,7 +9,7 @@ import pytest
 import torch
 from transformers import Dinov2Config, Dinov2Model
 
-from mirascene.commands import train as command
+from mirascene.cli import train as command
 from mirascene.model import CoGenModel, EncoderConfig
 from mirascene.train.checkpoint import train_config_of
 

@@ -11,11 +11,11 @@ import torch
 from torch.utils.data import default_collate
 
 from conftest import make_data
-from mirascene.config import AlignConfig
 from mirascene.data.dataset import SampleDataset
+from mirascene.geometry.config import AlignConfig
+from mirascene.geometry.types import Sim3
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
-from mirascene.pipeline import ReconstructionConfig
 from mirascene.train.validate import (
     UPRIGHT,
     box_iou,
@@ -28,7 +28,6 @@ from mirascene.train.validate import (
     validate_cogen,
     validate_vae,
 )
-from mirascene.types import Sim3
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -176,8 +175,7 @@ def test_true_ccm_recovers_the_pose_and_a_failed_fit_scores_zero(batch):
     np.testing.assert_allclose(bad.ious[1:], good.ious[1:])
     # the true CCM under an inlier floor no fit reaches: status insufficient, so 0 although the
     # transform the fit returns is close to the true one
-    strict = ReconstructionConfig(align=AlignConfig(min_inliers=10**6))
-    none = score_ccm_poses(batch["ccm"], batch, strict)
+    none = score_ccm_poses(batch["ccm"], batch, align=AlignConfig(min_inliers=10**6))
     assert none.failed.all() and (none.ious == 0.0).all()
 
 

@@ -1,7 +1,8 @@
 """Object assets in the canonical frame: procedural furniture, pybullet meshes, mesh files.
 
-Every source yields :class:`~mirascene.types.Asset` objects whose mesh is Z-up, centred on its
-bounding box and scaled so its longest side is ``1 - 2 margin`` (DESIGN.md's canonical
+Every source yields :class:`~mirascene.assets.types.Asset` objects whose mesh is Z-up, centred on
+its
+bounding box and scaled so its longest side is ``1 - 2 margin`` (docs/conventions.md's canonical
 ``[-0.5, 0.5]^3``). :class:`AssetLibrary` puts the sources behind one sampler with family
 filters for held-out splits.
 """

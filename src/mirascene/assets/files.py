@@ -16,7 +16,7 @@ import numpy as np
 import trimesh
 
 from mirascene.assets.normalize import UpAxis, normalize_mesh
-from mirascene.types import Asset
+from mirascene.assets.types import Asset
 
 FILE_LICENCE = "unknown (user-supplied file)"
 SOURCE = "file"
@@ -67,7 +67,7 @@ def load_mesh_file(
     licence: str = FILE_LICENCE,
     margin: float = 0.02,
 ) -> Asset:
-    """A mesh file as a canonical :class:`~mirascene.types.Asset`.
+    """A mesh file as a canonical :class:`~mirascene.assets.types.Asset`.
 
     Args:
         path: an ``.obj``, ``.ply``, ``.stl``, ``.glb`` or ``.gltf`` file.

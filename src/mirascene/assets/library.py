@@ -25,7 +25,7 @@ import numpy as np
 
 from mirascene.assets import files, procedural, pybullet
 from mirascene.assets.pybullet import AssetRef, load_asset, pybullet_assets
-from mirascene.types import Asset
+from mirascene.assets.types import Asset
 
 SOURCES: tuple[str, ...] = ("procedural", "pybullet")
 """Sources a library can draw from."""

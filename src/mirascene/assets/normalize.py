@@ -1,4 +1,5 @@
-"""Canonical normalisation of object meshes (DESIGN.md: canonical space is Z-up, ``[-0.5, 0.5]^3``).
+"""Canonical normalisation of object meshes (docs/conventions.md: canonical space is Z-up, ``[-0.5,
+0.5]^3``).
 
 An asset enters the canonical frame in three steps, applied as one similarity:
 

@@ -30,7 +30,7 @@ import trimesh
 
 from mirascene.assets.files import read_mesh
 from mirascene.assets.normalize import UpAxis, normalize_mesh
-from mirascene.types import Asset
+from mirascene.assets.types import Asset
 
 LICENCE = "zlib (pybullet_data, Bullet Physics)"
 SOURCE = "pybullet"

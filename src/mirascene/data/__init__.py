@@ -1,2 +1,2 @@
 """The synthetic data engine: object- and scene-level samples with CCM supervision, their
-shards and torch Dataset, and benchmark case folders (DESIGN.md "On-disk formats")."""
+shards and torch Dataset, and benchmark case folders (docs/conventions.md "On-disk formats")."""

@@ -17,9 +17,9 @@ import torch
 from torch.utils.data import Dataset
 
 from mirascene.data.shards import load_sample, read_index, read_manifest
+from mirascene.data.types import ObjectSample
 from mirascene.geometry.transforms import matrix_to_quaternion
 from mirascene.geometry.voxels import voxel_centers
-from mirascene.types import ObjectSample
 
 
 def raw_pose_target(sample: ObjectSample) -> np.ndarray:
@@ -72,7 +72,7 @@ class SampleDataset(Dataset):
         return len(self.entries)
 
     def sample(self, i: int) -> ObjectSample:
-        """The :class:`~mirascene.types.ObjectSample` behind item ``i``."""
+        """The :class:`~mirascene.data.types.ObjectSample` behind item ``i``."""
         return load_sample(self.root, self.entries[i])
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:

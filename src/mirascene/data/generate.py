@@ -20,8 +20,9 @@ import numpy as np
 from tqdm import tqdm
 
 from mirascene.assets import AssetLibrary
-from mirascene.config import DataConfig
-from mirascene.data.cases import CaseData, write_case
+from mirascene.assets.types import Asset
+from mirascene.config import Shard
+from mirascene.data.config import DataConfig
 from mirascene.data.shards import read_manifest, write_index, write_manifest, write_sample
 from mirascene.data.views import (
     View,
@@ -31,10 +32,9 @@ from mirascene.data.views import (
     scene_view,
     zero_filled_pcm,
 )
-from mirascene.export import SceneObject
+from mirascene.formats.cases import CaseData, write_case
+from mirascene.formats.glb import SceneObject
 from mirascene.geometry.voxels import voxelize
-from mirascene.shard import Shard
-from mirascene.types import Asset
 
 Kind = Literal["objects", "scenes"]
 _KIND_CODE = {"objects": 0, "scenes": 1}
@@ -99,7 +99,8 @@ def make_view(kind: Kind, j: int, library: AssetLibrary, cfg: DataConfig, seed: 
 
 
 def view_case(view: View) -> CaseData:
-    """A scene view as a benchmark case folder (DESIGN.md layout), ground truth included."""
+    """A scene view as a benchmark case folder (docs/conventions.md layout), ground truth
+    included."""
     res = view.result
     valid = res.depth > 0
     c2w = np.linalg.inv(view.world_to_camera.matrix)

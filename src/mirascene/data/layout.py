@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mirascene.geometry.transforms import rotation_z
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from mirascene.data.cases import find_cases, read_case
 from mirascene.data.preview import contact_sheet
 from mirascene.data.shards import load_sample, read_index
+from mirascene.formats.cases import find_cases, read_case
 
 
 def preview_directory(root: str | os.PathLike, out: str | os.PathLike, count: int = 8) -> int:

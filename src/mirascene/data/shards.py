@@ -5,7 +5,7 @@ Layout of a data directory::
     DIR/dataset.json                  {"format": "mirascene-samples/1", "kind", "seed", ...}
     DIR/samples/<id>.npz              one ObjectSample (arrays below), written atomically
     DIR/index/<i>-of-<n>.jsonl        one line per sample written by shard i of n
-    DIR/cases/<view>/                 scene views only: benchmark case folders (DESIGN.md)
+    DIR/cases/<view>/                 scene views only: benchmark case folders (docs/conventions.md)
 
 Sample arrays (``R`` the CCM resolution, ``N`` the occupancy resolution): ``image (H, W, 3)
 uint8``, ``mask (H, W) bool``, ``crop_image (R, R, 3) uint8``, ``crop_mask (R, R) bool``,
@@ -26,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mirascene.io import write_bytes_atomic, write_text_atomic
-from mirascene.types import CropBox, ObjectSample, PinholeCamera, Sim3
+from mirascene.data.types import ObjectSample
+from mirascene.formats.atomic import write_bytes_atomic, write_text_atomic
+from mirascene.geometry.types import CropBox, PinholeCamera, Sim3
 
 FORMAT = "mirascene-samples/1"
 _EPOCH = (1980, 1, 1, 0, 0, 0)

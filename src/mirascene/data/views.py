@@ -3,7 +3,7 @@
 ``object_view`` renders one canonical asset alone from a random orbit (pre-training data);
 ``scene_view`` places 2 to 8 assets on a ground plane with random yaw and scale and renders them
 from a random camera (fine-tuning and benchmark data). ``object_samples`` cuts every visible
-object of a view into an :class:`~mirascene.types.ObjectSample`: the crop at the preset's CCM
+object of a view into an :class:`~mirascene.data.types.ObjectSample`: the crop at the preset's CCM
 resolution, the crop-space CCM target with its validity, the crop's point map, the complete
 occupancy and the ground-truth pose (paper, Sec. "Training Pipeline"; Appendix "Data
 Construction Details").
@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mirascene.config import DataConfig
+from mirascene.assets.types import Asset, PosedObject
+from mirascene.data.config import DataConfig
 from mirascene.data.layout import (
     compose,
     fitting_distance,
@@ -25,9 +26,10 @@ from mirascene.data.layout import (
     orbit_eye,
     place_on_ground,
 )
+from mirascene.data.types import ObjectSample
 from mirascene.geometry.crop import crop_box_from_mask, crop_image
+from mirascene.geometry.types import PinholeCamera, Sim3
 from mirascene.render import Background, RenderResult, ground_plane, render
-from mirascene.types import Asset, ObjectSample, PinholeCamera, PosedObject, Sim3
 
 Occupancy = Callable[[Asset], np.ndarray]
 """Returns the ``(N, N, N)`` canonical occupancy of an asset (cached by the caller)."""

@@ -1,7 +1,8 @@
 """Depth from files: depth maps, RGB-D pairs, ready point maps and case folders.
 
 Every loader returns a :class:`DepthMap` (depth ``d > 0`` along -Z, its validity and the camera)
-whose PCM follows DESIGN.md: ``X = (u - cx) d / fx``, ``Y = -(v - cy) d / fy``, ``Z = -d``.
+whose PCM follows docs/conventions.md: ``X = (u - cx) d / fx``, ``Y = -(v - cy) d / fy``, ``Z =
+-d``.
 Bad input raises ``ValueError`` naming the file and the problem.
 
 Every depth read goes through :func:`sanitize_depth`: a pixel is valid when it is marked valid
@@ -20,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mirascene.formats.images import open_image, read_image
 from mirascene.geometry.camera import depth_valid_mask, unproject_depth
-from mirascene.inputs import open_image, read_image
-from mirascene.types import PinholeCamera
+from mirascene.geometry.types import PinholeCamera
 
 FAR_DEPTH_PERCENTILE = 99.0
 """Percentile ``q`` of the valid depths that the far-outlier limit scales (the far wall)."""
@@ -213,11 +214,11 @@ def load_pcm(path: str | os.PathLike, valid: np.ndarray | None = None) -> DepthM
 
 
 def load_case_depth(case_dir: str | os.PathLike, source: str | None = None) -> DepthMap:
-    """The ``depth/<source>/`` of a case folder (DESIGN.md layout), checked by
+    """The ``depth/<source>/`` of a case folder (docs/conventions.md layout), checked by
     :func:`sanitize_depth` like a ``--depth`` file: its ``valid_mask.npy`` marks the pixels
     that may be valid, NaN / inf / ``<= 0`` and far outliers among them are made invalid, and
     none left is an error. The ground truth (``gt/``) is not read."""
-    from mirascene.data.cases import read_case
+    from mirascene.formats.cases import read_case
 
     case = read_case(case_dir, depth_source=source, gt=False)
     if case.depth is None:

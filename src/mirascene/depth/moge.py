@@ -49,7 +49,7 @@ _CONSTANT_BUFFERS = ("encoder.image_mean", "encoder.image_std", "image_mean", "i
 
 @dataclass(frozen=True)
 class MoGePrediction:
-    """What :func:`predict_moge` returns, in the conventions of DESIGN.md."""
+    """What :func:`predict_moge` returns, in the conventions of docs/conventions.md."""
 
     depth: np.ndarray
     """``(H, W)`` float32 distance along -Z (MoGe's OpenCV ``z``); 0 where invalid."""

@@ -32,7 +32,7 @@ import numpy as np
 
 from mirascene.depth.files import DepthMap, make_camera
 from mirascene.depth.scale_shift import ScaleShift, fit_scale_shift
-from mirascene.types import PinholeCamera
+from mirascene.geometry.types import PinholeCamera
 
 __all__ = ["KINDS", "align_to_reference", "clear_model_cache", "estimate_depth", "load_model"]
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from mirascene.assets.types import PosedObject
 from mirascene.evaluate.icp import RobustIcpConfig
 from mirascene.evaluate.metrics import (
     SurfaceSamples,
@@ -25,7 +26,7 @@ from mirascene.evaluate.metrics import (
     sample_surface,
 )
 from mirascene.geometry.transforms import project_to_rotation
-from mirascene.types import PinholeCamera, PosedObject
+from mirascene.geometry.types import PinholeCamera
 
 __all__ = [
     "EvaluationFrame",

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mirascene.assets.types import PosedObject
 from mirascene.evaluate.metrics import (
     CorrespondenceScore,
     bounding_box,
@@ -22,7 +23,7 @@ from mirascene.evaluate.metrics import (
     mask_iou,
 )
 from mirascene.evaluate.pairing import object_ids, pair_objects, posed_vertices
-from mirascene.types import PinholeCamera, PosedObject
+from mirascene.geometry.types import PinholeCamera
 
 __all__ = ["CorrespondenceResult", "evaluate_correspondence"]
 

@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from mirascene.geometry.closed_form import umeyama
 from mirascene.geometry.transforms import axis_angle_to_matrix, project_to_rotation
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 __all__ = [
     "IcpResult",

@@ -30,7 +30,7 @@ from scipy.spatial.distance import cdist
 
 from mirascene.evaluate.icp import icp_point_to_point
 from mirascene.geometry.transforms import rotation_angle
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 
 def bounding_box(points: np.ndarray) -> np.ndarray:

@@ -101,7 +101,7 @@ def read_prediction(scene_glb: str | Path, gt: Sequence, poses: str | Path | Non
             unreadable file, a ``poses.json`` that is not a JSON object of entries, and the
             errors of :func:`pair_objects` (ids of ``poses.json`` included).
     """
-    from mirascene.export import read_scene_glb
+    from mirascene.formats.glb import read_scene_glb
 
     scene_glb = Path(scene_glb)
     poses = scene_glb.parent / "poses.json" if poses is None else Path(poses)

@@ -61,7 +61,7 @@ from mirascene.evaluate.metrics import (
     mask_iou,
 )
 from mirascene.evaluate.pairing import MISSING, PLACED, pair_objects, posed_vertices
-from mirascene.types import PinholeCamera
+from mirascene.geometry.types import PinholeCamera
 
 __all__ = [
     "HIGHER_IS_BETTER",
@@ -269,7 +269,7 @@ def evaluate_scene(
 
     Args:
         pred: the placed predicted objects with ``.mesh`` (canonical ``trimesh.Trimesh``) and
-            ``.pose`` (Sim3, canonical to camera), e.g. :class:`mirascene.export.SceneObject`;
+            ``.pose`` (Sim3, canonical to camera), e.g. :class:`mirascene.formats.glb.SceneObject`;
             paired with ``gt`` by object id (:func:`~mirascene.evaluate.pairing.pair_objects`:
             any order, any subset, None entries allowed). A GT object without a prediction
             gets the worst-case values (:meth:`EvaluationConfig.worst`).
@@ -368,11 +368,11 @@ def evaluate_case(
     prediction lacks are scored at the worst-case values; only an unreadable or missing input
     becomes the result's ``error`` (instead of an exception), and so does a prediction folder
     whose files disagree with the run its ``poses.json`` records
-    (:func:`mirascene.manifest.check_folder`: a file of another run, a changed or missing
+    (:func:`mirascene.formats.manifest.check_folder`: a file of another run, a changed or missing
     file)."""
-    from mirascene.data.cases import read_case
     from mirascene.evaluate.pairing import read_prediction
-    from mirascene.manifest import check_folder
+    from mirascene.formats.cases import read_case
+    from mirascene.formats.manifest import check_folder
 
     case_dir, pred_scene = Path(case_dir), Path(pred_scene)
     try:

@@ -24,8 +24,8 @@ from typing import Literal
 
 import numpy as np
 
-from mirascene.config import AlignConfig
 from mirascene.geometry.closed_form import SimilarityBatch, umeyama
+from mirascene.geometry.config import AlignConfig
 from mirascene.geometry.points import (
     column_extent,
     column_mean,
@@ -35,7 +35,7 @@ from mirascene.geometry.points import (
     row_sqnorms,
 )
 from mirascene.geometry.ransac import ransac_iterations, run_ransac
-from mirascene.types import FitStatus, ResidualStats, Sim3, SimilarityFit
+from mirascene.geometry.types import FitStatus, ResidualStats, Sim3, SimilarityFit
 
 Method = Literal["ransac", "umeyama", "irls"]
 METHODS: tuple[str, ...] = ("ransac", "umeyama", "irls")
@@ -60,11 +60,11 @@ def estimate_similarity(
         weights: optional ``(N,)`` non-negative per-pair weights (zero drops a pair).
         threshold: absolute inlier threshold; default :func:`adaptive_threshold`,
             ``alpha ||max(P) - min(P)||`` over the camera points inside the fences.
-        config: solver settings, default :class:`~mirascene.config.AlignConfig`.
+        config: solver settings, default :class:`~mirascene.geometry.config.AlignConfig`.
         seed: RANSAC seed, default ``config.seed``.
 
     Returns:
-        A :class:`~mirascene.types.SimilarityFit`. Pairs with NaN or inf never take part;
+        A :class:`~mirascene.geometry.types.SimilarityFit`. Pairs with NaN or inf never take part;
         pairs whose camera point lies outside the fences of :func:`within_fences` (far
         outliers, e.g. a depth pixel at 65 m or 1e19 in a 1 m object) take no part in the
         fit either, but count among the pairs scored (as outliers) in the fit's statistics.

@@ -1,4 +1,5 @@
-"""Pinhole camera maths in the conventions of DESIGN.md (OpenGL frame, pixel centres at +0.5).
+"""Pinhole camera maths in the conventions of docs/conventions.md (OpenGL frame, pixel centres at
++0.5).
 
 Camera frame: +X right, +Y up, -Z forward; a point at depth ``d > 0`` has ``Z = -d``. Pixels:
 ``(u, v)`` with ``u`` to the right and ``v`` down, pixel ``(i, j)`` (row, column) covers

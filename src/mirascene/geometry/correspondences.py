@@ -15,16 +15,16 @@ filter is disabled.
 
 Reference: paper, Appendix "Robust Geometric Alignment", paragraphs "Valid correspondence
 extraction" and "Depth-edge filtering"; hyperparameters in
-:class:`mirascene.config.CorrespondenceConfig`.
+:class:`mirascene.geometry.config.CorrespondenceConfig`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from mirascene.config import CorrespondenceConfig
+from mirascene.geometry.config import CorrespondenceConfig
 from mirascene.geometry.points import finite_rows
-from mirascene.types import Correspondences
+from mirascene.geometry.types import Correspondences
 
 __all__ = [
     "depth_edge_score",
@@ -203,7 +203,7 @@ def extract_correspondences(
         config: thresholds.
 
     Returns:
-        :class:`~mirascene.types.Correspondences`, pixels in row-major order.
+        :class:`~mirascene.geometry.types.Correspondences`, pixels in row-major order.
     """
     ccm, pcm, mask = np.asarray(ccm), np.asarray(pcm), np.asarray(mask)
     if ccm.ndim != 3 or ccm.shape[2] != 3:
@@ -251,7 +251,7 @@ def extract_scene_correspondences(
         config: thresholds.
 
     Returns:
-        ``K`` :class:`~mirascene.types.Correspondences`, in object order.
+        ``K`` :class:`~mirascene.geometry.types.Correspondences`, in object order.
     """
     ccms, pcm, masks = np.asarray(ccms), np.asarray(pcm), np.asarray(masks)
     if ccms.ndim != 4 or ccms.shape[3] != 3:

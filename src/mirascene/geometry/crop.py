@@ -2,7 +2,7 @@
 
 Coordinates are continuous image coordinates with pixel edges at integers: pixel ``(i, j)``
 (row, column) covers ``[j, j+1] x [i, i+1]`` and its value sits at its centre
-``(x, y) = (j + 0.5, i + 0.5)``. A :class:`~mirascene.types.CropBox` is the square window
+``(x, y) = (j + 0.5, i + 0.5)``. A :class:`~mirascene.geometry.types.CropBox` is the square window
 ``[x0, x0 + size] x [y0, y0 + size]`` resampled to ``R x R``; crop pixel ``(a, b)`` has its
 centre at image point ``(x0 + (b + 0.5) s, y0 + (a + 0.5) s)`` with ``s = size / R``.
 
@@ -13,7 +13,7 @@ outside is zero padding.
 
 Reference: paper, Sec. "Scene assembly" and Appendix "Robust Geometric Alignment", paragraph
 "Valid correspondence extraction" (square crop around the mask bounding box, box factor 1.2,
-paste back by the inverse crop transform); DESIGN.md, table "Paper hyperparameters".
+paste back by the inverse crop transform); docs/conventions.md, table "Paper hyperparameters".
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from mirascene.types import CropBox, ObjectCrop
+from mirascene.geometry.types import CropBox, ObjectCrop
 
 __all__ = [
     "BBox",
@@ -198,7 +198,7 @@ def crop_object(
         box_factor: window side over the longer bbox side.
 
     Returns:
-        :class:`~mirascene.types.ObjectCrop` with ``image (R, R, 3)`` float32 and
+        :class:`~mirascene.geometry.types.ObjectCrop` with ``image (R, R, 3)`` float32 and
         ``mask (R, R)`` bool.
     """
     image = np.asarray(image)

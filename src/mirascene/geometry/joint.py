@@ -23,11 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from mirascene.config import AlignConfig
 from mirascene.geometry.align import estimate_similarity, residuals, summarize_fit
+from mirascene.geometry.config import AlignConfig
 from mirascene.geometry.points import column_mean, finite_rows
 from mirascene.geometry.transforms import axis_angle_to_matrix, rotation_between, rotation_z
-from mirascene.types import JointFit, Sim3, SimilarityFit
+from mirascene.geometry.types import JointFit, Sim3, SimilarityFit
 
 _EZ = np.array([0.0, 0.0, 1.0])
 
@@ -82,7 +82,7 @@ def estimate_joint_similarity(
         rounds: alternations of up-direction search and inlier re-selection (>= 1).
 
     Returns:
-        A :class:`~mirascene.types.JointFit`. Objects whose independent fit failed keep it
+        A :class:`~mirascene.geometry.types.JointFit`. Objects whose independent fit failed keep it
         unchanged (their status says so, their angle is NaN and their rotation does not follow
         ``up``); with no good object the result is ``insufficient`` and carries the
         independent fits.

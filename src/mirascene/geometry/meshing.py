@@ -18,7 +18,7 @@ import trimesh
 from scipy.ndimage import gaussian_filter
 
 from mirascene.geometry.camera import project_points
-from mirascene.types import PinholeCamera, Sim3
+from mirascene.geometry.types import PinholeCamera, Sim3
 
 
 def occupancy_to_mesh(

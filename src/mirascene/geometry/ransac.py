@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mirascene.config import AlignConfig
 from mirascene.geometry.closed_form import SimilarityBatch, horn_similarity
+from mirascene.geometry.config import AlignConfig
 from mirascene.geometry.points import row_sqnorms
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 
 def ransac_iterations(inlier_ratio: float, sample_size: int, success: float) -> float:

@@ -5,7 +5,8 @@
     DIR/vae/               in a checkpoint: the sparse-structure VAE, itself a model folder
 
 ``from_pretrained`` / ``save_pretrained`` of the models, inference
-(:func:`mirascene.predict.load_checkpoint`) and training (:mod:`mirascene.train.checkpoint`,
+(:func:`mirascene.reconstruction.predict.load_checkpoint`) and training
+(:mod:`mirascene.train.checkpoint`,
 whose run folders are model folders with the training state beside them) all go through this
 module. Only safetensors is read or written here; nothing is unpickled. A folder that is
 missing a file, holds a damaged one or does not fit the model is a ``ValueError`` naming the
@@ -22,7 +23,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
-from mirascene.io import write_text_atomic
+from mirascene.formats.atomic import write_text_atomic
 from mirascene.model.config import config_from_dict, config_to_dict
 
 CONFIG_NAME = "config.json"

@@ -15,7 +15,7 @@ import dataclasses
 import typing
 from dataclasses import dataclass, field
 
-from mirascene.config import _check_preset, _require
+from mirascene.config import check_preset, require
 
 LAYOUTS = ("ccm", "raw", "coord_cube")
 """Layout streams: ``ccm`` (the paper's), ``raw`` (8 pose tokens), ``coord_cube`` (scene-space
@@ -43,15 +43,15 @@ class VAEConfig:
     """Weight of the KL term (mean over latent elements)."""
 
     def __post_init__(self) -> None:
-        _require(self, "channels", len(self.channels) >= 1, "needs at least one level")
-        _require(self, "channels", all(c >= 1 for c in self.channels), "must be >= 1")
+        require(self, "channels", len(self.channels) >= 1, "needs at least one level")
+        require(self, "channels", all(c >= 1 for c in self.channels), "must be >= 1")
         step = 2 ** (len(self.channels) - 1)
-        _require(self, "resolution", self.resolution % step == 0, f"must be divisible by {step}")
-        _require(self, "latent_channels", self.latent_channels >= 1, "must be >= 1")
-        _require(self, "res_blocks", self.res_blocks >= 0, "must be >= 0")
-        _require(self, "middle_blocks", self.middle_blocks >= 0, "must be >= 0")
-        _require(self, "kl_weight", self.kl_weight >= 0, "must be >= 0")
-        _require(self, "dice_weight", self.dice_weight >= 0, "must be >= 0")
+        require(self, "resolution", self.resolution % step == 0, f"must be divisible by {step}")
+        require(self, "latent_channels", self.latent_channels >= 1, "must be >= 1")
+        require(self, "res_blocks", self.res_blocks >= 0, "must be >= 0")
+        require(self, "middle_blocks", self.middle_blocks >= 0, "must be >= 0")
+        require(self, "kl_weight", self.kl_weight >= 0, "must be >= 0")
+        require(self, "dice_weight", self.dice_weight >= 0, "must be >= 0")
 
     @property
     def latent_resolution(self) -> int:
@@ -80,15 +80,15 @@ class EncoderConfig:
     """Keep the encoder's weights fixed (features are computed without gradients)."""
 
     def __post_init__(self) -> None:
-        _require(self, "kind", self.kind in ("dinov2", "conv"), "must be 'dinov2' or 'conv'")
-        _require(self, "patch_size", self.patch_size >= 1, "must be >= 1")
-        _require(
+        require(self, "kind", self.kind in ("dinov2", "conv"), "must be 'dinov2' or 'conv'")
+        require(self, "patch_size", self.patch_size >= 1, "must be >= 1")
+        require(
             self, "image_size", self.image_size % self.patch_size == 0, "must divide by patch_size"
         )
-        _require(self, "hidden_size", self.hidden_size >= 1, "must be >= 1")
-        _require(self, "layers", self.layers >= 0, "must be >= 0")
+        require(self, "hidden_size", self.hidden_size >= 1, "must be >= 1")
+        require(self, "layers", self.layers >= 0, "must be >= 0")
         if self.kind == "dinov2":
-            _require(self, "heads", self.hidden_size % self.heads == 0, "must divide hidden_size")
+            require(self, "heads", self.hidden_size % self.heads == 0, "must divide hidden_size")
 
     @property
     def tokens_per_image(self) -> int:
@@ -126,30 +126,30 @@ class LayoutConfig:
     this; the Raw scale enters as ``log s``."""
 
     def __post_init__(self) -> None:
-        _require(self, "kind", self.kind in LAYOUTS, f"must be one of {LAYOUTS}")
-        _require(self, "ccm_patch", self.ccm_patch >= 1, "must be >= 1")
-        _require(
+        require(self, "kind", self.kind in LAYOUTS, f"must be one of {LAYOUTS}")
+        require(self, "ccm_patch", self.ccm_patch >= 1, "must be >= 1")
+        require(
             self,
             "ccm_resolution",
             self.ccm_resolution % self.ccm_patch == 0,
             "must divide by patch",
         )
-        _require(self, "coord_cube_patch", self.coord_cube_patch >= 1, "must be >= 1")
-        _require(
+        require(self, "coord_cube_patch", self.coord_cube_patch >= 1, "must be >= 1")
+        require(
             self,
             "coord_cube_resolution",
             self.coord_cube_resolution % self.coord_cube_patch == 0,
             "must divide by coord_cube_patch",
         )
-        _require(self, "raw_tokens", self.raw_tokens == 8, "must be 8 (s, q, t)")
-        _require(
+        require(self, "raw_tokens", self.raw_tokens == 8, "must be 8 (s, q, t)")
+        require(
             self,
             "point_map_patch",
             self.point_map_patch >= 1 and self.ccm_resolution % self.point_map_patch == 0,
             "must be >= 1 and divide ccm_resolution",
         )
-        _require(self, "ccm_scale", self.ccm_scale > 0, "must be > 0")
-        _require(self, "scene_scale", self.scene_scale > 0, "must be > 0")
+        require(self, "ccm_scale", self.ccm_scale > 0, "must be > 0")
+        require(self, "scene_scale", self.scene_scale > 0, "must be > 0")
 
 
 @dataclass(frozen=True)
@@ -186,16 +186,16 @@ class TransformerConfig:
     """Width of the sinusoidal timestep features fed to the timestep MLP."""
 
     def __post_init__(self) -> None:
-        _require(self, "heads", self.heads >= 1 and self.width % self.heads == 0, "must divide")
-        _require(self, "width", (self.width // self.heads) % 2 == 0, "head width must be even")
-        _require(self, "depth", self.depth >= 1, "must be >= 1")
-        _require(self, "mlp_ratio", self.mlp_ratio > 0, "must be > 0")
-        _require(self, "geometry_patch", self.geometry_patch >= 1, "must be >= 1")
+        require(self, "heads", self.heads >= 1 and self.width % self.heads == 0, "must divide")
+        require(self, "width", (self.width // self.heads) % 2 == 0, "head width must be even")
+        require(self, "depth", self.depth >= 1, "must be >= 1")
+        require(self, "mlp_ratio", self.mlp_ratio > 0, "must be > 0")
+        require(self, "geometry_patch", self.geometry_patch >= 1, "must be >= 1")
         ok = self.position_embedding in ("sincos", "rope")
-        _require(self, "position_embedding", ok, "must be 'sincos' or 'rope'")
-        _require(self, "frequency_dim", self.frequency_dim % 2 == 0, "must be even")
+        require(self, "position_embedding", ok, "must be 'sincos' or 'rope'")
+        require(self, "frequency_dim", self.frequency_dim % 2 == 0, "must be even")
         if self.position_embedding == "rope":
-            _require(self, "width", self.width // self.heads >= 6, "head width must be >= 6")
+            require(self, "width", self.width // self.heads >= 6, "head width must be >= 6")
 
     @property
     def head_dim(self) -> int:
@@ -225,12 +225,12 @@ class FlowConfig:
     """Time shift of the sampling grid, ``t' = shift t / (1 + (shift - 1) t)``; 1 is uniform."""
 
     def __post_init__(self) -> None:
-        _require(self, "logit_std", self.logit_std > 0, "must be > 0")
-        _require(self, "condition_dropout", 0 <= self.condition_dropout <= 1, "must be in [0, 1]")
-        _require(self, "steps", self.steps >= 1, "must be >= 1")
-        _require(self, "shift", self.shift > 0, "must be > 0")
-        _require(self, "geometry_weight", self.geometry_weight >= 0, "must be >= 0")
-        _require(self, "layout_weight", self.layout_weight >= 0, "must be >= 0")
+        require(self, "logit_std", self.logit_std > 0, "must be > 0")
+        require(self, "condition_dropout", 0 <= self.condition_dropout <= 1, "must be in [0, 1]")
+        require(self, "steps", self.steps >= 1, "must be >= 1")
+        require(self, "shift", self.shift > 0, "must be > 0")
+        require(self, "geometry_weight", self.geometry_weight >= 0, "must be >= 0")
+        require(self, "layout_weight", self.layout_weight >= 0, "must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -250,7 +250,7 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         d, p = self.vae.latent_resolution, self.transformer.geometry_patch
-        _require(self, "transformer", d % p == 0, f"geometry_patch must divide the latent side {d}")
+        require(self, "transformer", d % p == 0, f"geometry_patch must divide the latent side {d}")
 
 
 def paper(layout: str = "ccm") -> ModelConfig:
@@ -284,7 +284,7 @@ def tiny(layout: str = "ccm") -> ModelConfig:
 
 def preset(name: str = "paper", layout: str = "ccm") -> ModelConfig:
     """:func:`paper` or :func:`tiny` by name."""
-    _check_preset(name)
+    check_preset(name)
     return tiny(layout) if name == "tiny" else paper(layout)
 
 

@@ -24,9 +24,9 @@ from torch import nn
 
 from mirascene.geometry.closed_form import umeyama
 from mirascene.geometry.transforms import quaternion_to_matrix
+from mirascene.geometry.types import Sim3
 from mirascene.model.config import ModelConfig
 from mirascene.model.embeddings import grid_positions, unpatchify
-from mirascene.types import Sim3
 
 
 class AdaLNFinal(nn.Module):

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mirascene.types import Sim3
+from mirascene.geometry.types import Sim3
 
 __all__ = ["ground_plane", "level_camera_pose"]
 

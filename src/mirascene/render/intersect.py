@@ -1,6 +1,7 @@
 """Pixel-centre rays and exact first hits of posed meshes (Embree through trimesh).
 
-One ray per pixel centre, in the OpenGL camera frame of DESIGN.md: pixel ``(i, j)`` has its
+One ray per pixel centre, in the OpenGL camera frame of docs/conventions.md: pixel ``(i, j)`` has
+its
 centre at ``(u, v) = (j + 0.5, i + 0.5)`` and its ray leaves the origin along
 ``q = ((u - cx) / fx, -(v - cy) / fy, -1)``. Embree (``trimesh.ray.ray_pyembree``) works in
 float32 and only *picks* the first triangle; the hit itself is recomputed in float64 on that
@@ -32,7 +33,8 @@ from typing import Literal
 
 import numpy as np
 
-from mirascene.types import PinholeCamera, PosedObject
+from mirascene.assets.types import PosedObject
+from mirascene.geometry.types import PinholeCamera
 
 __all__ = ["Hits", "Strategy", "camera_rays", "cast"]
 

@@ -22,11 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mirascene.assets.types import PosedObject
 from mirascene.geometry.camera import unproject_depth
+from mirascene.geometry.types import PinholeCamera
 from mirascene.render.backgrounds import Background
 from mirascene.render.intersect import Hits, Strategy, cast, cast_with_coverage
 from mirascene.render.shading import DEFAULT_LIGHT, lambert, surface_albedo
-from mirascene.types import PinholeCamera, PosedObject
 
 __all__ = ["DepthView", "RenderResult", "render", "render_depth"]
 

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mirascene.io import write_bytes_atomic
+from mirascene.formats.atomic import write_bytes_atomic
 from mirascene.model.checkpoint import CONFIG_NAME as CONFIG
 from mirascene.model.checkpoint import (
     VAE_DIR,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mirascene.config import _check_preset, _require
+from mirascene.config import check_preset, require
 from mirascene.model.config import LAYOUTS
 
 STAGES = ("vae", "pretrain", "finetune")
@@ -76,23 +76,23 @@ class TrainConfig:
     """Seed of the initial weights, the data order and every noise draw."""
 
     def __post_init__(self) -> None:
-        _require(self, "stage", self.stage in STAGES, f"must be one of {STAGES}")
-        _require(self, "layout", self.layout in LAYOUTS, f"must be one of {LAYOUTS}")
-        _require(self, "steps", self.steps >= 1, "must be >= 1")
-        _require(self, "batch_size", self.batch_size >= 1, "must be >= 1")
-        _require(self, "lr", self.lr > 0, "must be > 0")
-        _require(self, "final_lr", self.final_lr >= 0, "must be >= 0")
-        _require(self, "warmup_steps", 0 <= self.warmup_steps < self.steps, "must be in [0, steps)")
+        require(self, "stage", self.stage in STAGES, f"must be one of {STAGES}")
+        require(self, "layout", self.layout in LAYOUTS, f"must be one of {LAYOUTS}")
+        require(self, "steps", self.steps >= 1, "must be >= 1")
+        require(self, "batch_size", self.batch_size >= 1, "must be >= 1")
+        require(self, "lr", self.lr > 0, "must be > 0")
+        require(self, "final_lr", self.final_lr >= 0, "must be >= 0")
+        require(self, "warmup_steps", 0 <= self.warmup_steps < self.steps, "must be in [0, steps)")
         ok = len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas)
-        _require(self, "betas", ok, "must be two numbers in [0, 1)")
-        _require(self, "weight_decay", self.weight_decay >= 0, "must be >= 0")
-        _require(self, "grad_clip", self.grad_clip >= 0, "must be >= 0")
-        _require(self, "condition_dropout", 0 <= self.condition_dropout <= 1, "must be in [0, 1]")
-        _require(self, "ema_decay", 0 <= self.ema_decay < 1, "must be in [0, 1)")
+        require(self, "betas", ok, "must be two numbers in [0, 1)")
+        require(self, "weight_decay", self.weight_decay >= 0, "must be >= 0")
+        require(self, "grad_clip", self.grad_clip >= 0, "must be >= 0")
+        require(self, "condition_dropout", 0 <= self.condition_dropout <= 1, "must be in [0, 1]")
+        require(self, "ema_decay", 0 <= self.ema_decay < 1, "must be in [0, 1)")
         for name in ("log_every", "checkpoint_every", "val_samples", "val_sampling_steps"):
-            _require(self, name, getattr(self, name) >= 1, "must be >= 1")
-        _require(self, "val_every", self.val_every >= 0, "must be >= 0")
-        _require(self, "num_workers", self.num_workers >= 0, "must be >= 0")
+            require(self, name, getattr(self, name) >= 1, "must be >= 1")
+        require(self, "val_every", self.val_every >= 0, "must be >= 0")
+        require(self, "num_workers", self.num_workers >= 0, "must be >= 0")
 
 
 def train_preset(name: str = "paper", stage: str = "pretrain", layout: str = "ccm") -> TrainConfig:
@@ -100,7 +100,7 @@ def train_preset(name: str = "paper", stage: str = "pretrain", layout: str = "cc
     1e-4 to 5e-5 (paper); its length is not given in the paper, we use 20K steps. ``tiny``: 2000
     steps of batch 4, validation and checkpoints every 500, 10 sampling steps, the data preloaded
     into memory."""
-    _check_preset(name)
+    check_preset(name)
     final_lr = 5e-5 if stage == "finetune" else 1e-4
     if name == "tiny":
         return TrainConfig(

@@ -9,13 +9,16 @@ Model numbers (means over the validation batch):
   whole batch (canonical units);
 - ``pose_iou``: 3D-IoU of the axis-aligned boxes of the object's occupied voxels placed by the
   true pose and by the recovered one (:func:`box_iou`). The CCM layout recovers it as the
-  reconstruction pipeline does (:mod:`mirascene.pipeline`): the pairs of the sampled CCM and the
+  reconstruction pipeline does (:mod:`mirascene.reconstruction.pipeline`): the pairs of the sampled
+  CCM and the
   crop's point map on the crop mask go through
   :func:`mirascene.geometry.extract_correspondences` (near-origin and depth-edge filters, the
-  pipeline's :class:`~mirascene.config.CorrespondenceConfig`; the edge score is computed on the
+  pipeline's :class:`~mirascene.geometry.config.CorrespondenceConfig`; the edge score is computed
+  on the
   crop's point map, as the full scene's is not in the batch), then
   :func:`mirascene.geometry.estimate_similarity` (RANSAC, the pipeline's
-  :class:`~mirascene.config.AlignConfig`). A fit whose status is not ``ok`` scores 0, as the
+  :class:`~mirascene.geometry.config.AlignConfig`). A fit whose status is not ``ok`` scores 0, as
+  the
   pipeline would not place the object. Raw and Coord Cube decode their own pose;
 - ``failed_fits`` (CCM layout): the share of objects whose fit failed.
 
@@ -39,12 +42,12 @@ import torch
 
 from mirascene.evaluate.metrics import aabb_iou, bounding_box
 from mirascene.geometry import estimate_similarity, extract_correspondences
+from mirascene.geometry.config import AlignConfig, CorrespondenceConfig
+from mirascene.geometry.types import Sim3, SimilarityFit
 from mirascene.geometry.voxels import voxel_centers
 from mirascene.model.flow import sample
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
-from mirascene.pipeline import ReconstructionConfig
-from mirascene.types import Sim3, SimilarityFit
 
 UPRIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 """Rotation of the CCM-free pose: canonical ``+X -> +X``, ``+Y -> -Z`` (away from the camera),
@@ -194,33 +197,42 @@ def ccm_free_pose(points: np.ndarray) -> Sim3 | None:
 
 
 def recover_pose(
-    ccm: np.ndarray, pcm: np.ndarray, mask: np.ndarray, config: ReconstructionConfig
+    ccm: np.ndarray,
+    pcm: np.ndarray,
+    mask: np.ndarray,
+    correspondence: CorrespondenceConfig | None = None,
+    align: AlignConfig | None = None,
 ) -> SimilarityFit:
     """The pipeline's pose of one object from its crop: CCM ``(3, R, R)``, point map
     ``(3, R, R)`` (0 where no surface) and mask ``(R, R)``; the fit's ``status`` says whether
-    it succeeded."""
+    it succeeded. ``correspondence`` and ``align`` default to the pipeline's defaults (the
+    fields of the same names of ``ReconstructionConfig``)."""
     pairs = extract_correspondences(
         np.moveaxis(ccm, 0, -1),
         np.moveaxis(pcm, 0, -1),
         np.asarray(mask, bool),
-        config=config.correspondence,
+        config=correspondence or CorrespondenceConfig(),
     )
-    return estimate_similarity(pairs.canonical, pairs.camera, "ransac", config=config.align)
+    return estimate_similarity(
+        pairs.canonical, pairs.camera, "ransac", config=align or AlignConfig()
+    )
 
 
 def score_ccm_poses(
-    ccm: torch.Tensor, batch: dict, config: ReconstructionConfig | None = None
+    ccm: torch.Tensor,
+    batch: dict,
+    correspondence: CorrespondenceConfig | None = None,
+    align: AlignConfig | None = None,
 ) -> PoseScores:
     """Box IoUs of the poses :func:`recover_pose` finds from ``ccm (B, 3, R, R)`` and the
     batch's ``crop_pcm``, ``crop_mask``, occupancy and true pose; a failed fit scores 0."""
-    config = config or ReconstructionConfig()
     ccm_np = ccm.float().cpu().numpy()
     pcm = batch["crop_pcm"].float().cpu().numpy()
     mask = _mask(batch)
     occ = batch["occupancy"][:, 0].cpu().numpy()
     ious, failed = [], []
     for c, p, m, o, t in zip(ccm_np, pcm, mask, occ, _true_poses(batch)):
-        fit = recover_pose(c, p, m, config)
+        fit = recover_pose(c, p, m, correspondence, align)
         failed.append(not fit.ok)
         ious.append(box_iou(o, t, fit.transform) if fit.ok else 0.0)
     return PoseScores(np.array(ious, dtype=np.float64), np.array(failed, dtype=bool))
@@ -281,7 +293,8 @@ def validate_cogen(
     seed: int,
     *,
     mean_shape: torch.Tensor | None = None,
-    reconstruction: ReconstructionConfig | None = None,
+    correspondence: CorrespondenceConfig | None = None,
+    align: AlignConfig | None = None,
 ) -> Validation:
     """Sample geometry and layout for ``batch`` (``steps`` Euler steps, the config's guidance)
     and score them and their peers (see the module docstring).
@@ -289,7 +302,7 @@ def validate_cogen(
     Args:
         mean_shape: ``(N, N, N)`` bool training-set mean shape (:func:`fit_mean_shape`); None
             leaves ``mean_shape_iou`` out.
-        reconstruction: the pipeline settings whose correspondence filters and alignment
+        correspondence, align: the pipeline's correspondence filters and alignment that
             recover the CCM layout's poses (default: the pipeline's defaults).
     """
     device = batch["occupancy"].device
@@ -304,7 +317,7 @@ def validate_cogen(
     if model.config.layout.kind == "ccm":
         ccm = model.layout.decode(out.layout).float()
         target, valid = batch["ccm"].float(), batch["ccm_valid"]
-        scores = score_ccm_poses(ccm, batch, reconstruction)
+        scores = score_ccm_poses(ccm, batch, correspondence, align)
         return Validation(
             iou,
             ccm_l1(ccm, target, valid),

@@ -1,0 +1,83 @@
+"""``mira-scene demo``: the embedded end-to-end demo.
+
+    mira-scene demo [--out DIR] [--seed N] [--checkpoint DIR] [--no-oracle]
+
+Renders a seeded scene from asset families the checkpoint never saw, reconstructs it with the
+model (and in oracle mode), evaluates both with the paper's protocol and prints the metrics and
+the files written (see :mod:`mirascene.demos.scene`).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from mirascene.cli.arguments import positive_int
+
+ROWS = {
+    "model": "model ({checkpoint})",
+    "oracle": "oracle CCM + occupancy",
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="render a scene of unseen objects, reconstruct it, evaluate it (the main job)",
+        description="Render a seeded scene from asset families the checkpoint never saw, "
+        "reconstruct it from its image, masks and depth with the model (and with ground-truth "
+        "CCMs and occupancies, the ceiling of every later stage), evaluate both with the "
+        "paper's metrics and print them with the paths of the files.",
+    )
+    p.add_argument("--out", default="mira-scene-demo", metavar="DIR", help="(default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="scene and sampling seed (default: 0)")
+    p.add_argument(
+        "--checkpoint", metavar="DIR", help="a ccm checkpoint (default: the shipped one)"
+    )
+    p.add_argument("--no-oracle", action="store_true", help="skip the oracle reconstruction")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument(
+        "--samples", type=positive_int, default=20480, help="evaluation surface samples per object"
+    )
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mirascene.cli.evaluate import COLUMNS, LABELS, format_metric
+    from mirascene.demos.scene import run_demo
+    from mirascene.evaluate.protocol import EvaluationConfig
+
+    evaluation = EvaluationConfig(samples=args.samples, emd_samples=min(1024, args.samples))
+    print(f"mira-scene demo: seed {args.seed}, output in {args.out}")
+    demo = run_demo(
+        args.out,
+        seed=args.seed,
+        checkpoint=args.checkpoint,
+        oracle=not args.no_oracle,
+        evaluation=evaluation,
+        device=args.device,
+    )
+    n = demo.runs[0].objects
+    print(f"scene: {n} objects of the held-out families {', '.join(demo.families)}")
+    print(f"case:  {demo.case} (input/, depth/, gt/)\n")
+    labels = [LABELS[c].format(tau="0.1") for c in COLUMNS]
+    print("| Run | Placed | " + " | ".join(labels) + " |")
+    print("| --- | ---: | " + " | ".join("---:" for _ in COLUMNS) + " |")
+    checkpoint = args.checkpoint or "shipped tiny-ccm"
+    for r in demo.runs:
+        name = ROWS[r.name].format(checkpoint=checkpoint)
+        if r.result.error is not None:
+            print(f"| {name} | 0/{r.objects} | " + " | ".join("-" for _ in COLUMNS) + " |")
+            continue
+        means = r.result.means()
+        cells = " | ".join(format_metric(c, means[c]) for c in COLUMNS)
+        print(f"| {name} | {r.reconstructed}/{r.objects} | {cells} |")
+    print(
+        "\nMetrics are over every object of the scene, an object not placed at the worst-case "
+        "values; CD, EMD, ADD-S in normalised units, ICP-Rot in degrees (docs/metrics.md)."
+    )
+    for r in demo.runs:
+        print(f"\n{r.name} ({r.seconds:.1f} s): {r.out}/")
+        for f in ("scene.glb", "poses.json", "overlay.png", "novel.png", "report.json"):
+            print(f"  {r.out / f}")
+    print(f"\ndone in {demo.seconds:.1f} s")
+    return 0

@@ -1,0 +1,278 @@
+"""``mira-scene evaluate``: the paper's metrics of predicted scenes against case folders.
+
+mira-scene evaluate --pred DIR --gt DIR --out DIR [--shard i/n] [--samples N] [...]
+
+``--gt`` holds case folders (``CASE/gt/scene_camera.glb``, ``CASE/gt/camera.json``); ``--pred``
+one folder per case with the same name holding ``scene.glb`` (``--pred-file``), as
+``mira-scene reconstruct`` writes it, with its ``poses.json``. Every ground-truth object is
+scored: an object the prediction lacks (failed, not in ``scene.glb``, or marked failed in
+``poses.json``) gets the worst-case values (docs/metrics.md) and the tables say how many were
+placed; only an unreadable or missing prediction is an error row, and so is a prediction folder
+whose files disagree with the run id its ``poses.json`` records (a file left by another run, a
+changed or missing file: :func:`mirascene.formats.manifest.check_folder`). Each scene's result is
+written to ``OUT/scenes/<case>.json`` as soon as it is done, with the prediction it scored (the
+scene file's absolute path and its folder's run id); the tables are then rebuilt from every
+record under ``OUT/scenes`` that matches the settings, that prediction and the run id the
+folder records now (others are stale, from another ``--pred`` or an earlier reconstruction,
+and skipped with a warning), so that after all shards of a run (``--shard i/n``, item ``j`` for
+``j mod n = i``) have finished, running any of them again with ``--collect`` writes the
+complete tables:
+
+    OUT/objects.csv   one row per GT object     OUT/metrics.json  settings, summary, all rows
+    OUT/scenes.csv    one row per scene         OUT/metrics.md    the paper's table
+
+Exit status: 1 when every scene evaluated (with ``--collect``: every record collected) is an
+error row, with the first error on stderr; 0 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+from mirascene.cli.arguments import positive_float, positive_int, shard_arg
+from mirascene.config import Shard
+
+COLUMNS = ("cd", "fscore", "emd", "iou_3d", "icp_rot", "iou_2d", "add_s")
+"""The paper's column order (equal to ``mirascene.evaluate.protocol.METRICS``)."""
+LABELS = {
+    "cd": "CD ↓",
+    "fscore": "FS@{tau} ↑",
+    "emd": "EMD ↓",
+    "iou_3d": "3D-IoU ↑",
+    "icp_rot": "ICP-Rot ↓",
+    "iou_2d": "2D-IoU ↑",
+    "add_s": "ADD-S ↓",
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="paper metrics (CD, FS, EMD, 3D-IoU, ICP-Rot, 2D-IoU, ADD-S) of predicted scenes",
+        description="Evaluate predicted scene.glb files against case folders with the paper's "
+        "protocol: per-object normalisation and robust ICP for the geometry metrics, one "
+        "scene-level robust ICP for 3D-IoU, no alignment for ADD-S, ICP-Rot and 2D-IoU.",
+    )
+    p.add_argument("--pred", required=True, metavar="DIR", help="one folder per case")
+    p.add_argument("--gt", required=True, metavar="DIR", help="folder of case folders")
+    p.add_argument("--out", required=True, metavar="DIR", help="where tables are written")
+    p.add_argument(
+        "--pred-file",
+        default="scene.glb",
+        metavar="PATH",
+        help="scene file inside a pred case (default: scene.glb)",
+    )
+    p.add_argument(
+        "--shard", type=shard_arg, default=Shard(), metavar="i/n", help="evaluate cases j = i mod n"
+    )
+    p.add_argument(
+        "--samples", type=positive_int, default=20480, help="points per object (default: 20480)"
+    )
+    p.add_argument(
+        "--emd-samples", type=positive_int, default=1024, help="points of the EMD (default: 1024)"
+    )
+    p.add_argument(
+        "--fscore-threshold", type=positive_float, default=0.1, help="F-score tau (default: 0.1)"
+    )
+    p.add_argument(
+        "--frame",
+        choices=("world", "camera"),
+        default="world",
+        help="evaluation frame: world via gt/camera.json c2w (default) or camera",
+    )
+    p.add_argument("--seed", type=int, default=0, help="surface sampling seed (default: 0)")
+    p.add_argument(
+        "--no-object-alignment", action="store_true", help="no robust ICP before CD / FS / EMD"
+    )
+    p.add_argument(
+        "--no-layout-alignment",
+        action="store_true",
+        help="3D-IoU of the posed boxes, without scene normalisation and ICP (the release's)",
+    )
+    p.add_argument("--no-2d-iou", action="store_true", help="skip the silhouette renders")
+    p.add_argument(
+        "--collect", action="store_true", help="only rebuild the tables from OUT/scenes/*.json"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from mirascene.evaluate.protocol import EvaluationConfig, evaluate_case, summarize
+    from mirascene.formats.atomic import write_text_atomic
+    from mirascene.formats.cases import find_cases
+
+    config = EvaluationConfig(
+        samples=args.samples,
+        emd_samples=args.emd_samples,
+        fscore_threshold=args.fscore_threshold,
+        frame=args.frame,
+        object_alignment=not args.no_object_alignment,
+        layout_alignment=not args.no_layout_alignment,
+        silhouettes=not args.no_2d_iou,
+        seed=args.seed,
+    )
+    cases = find_cases(args.gt)
+    if not cases:
+        raise ValueError(f"{args.gt}: no case folders (CASE/input/scene.png)")
+    out = Path(args.out)
+    settings = _jsonable(asdict(config))
+    judged = []  # the scenes this run decides its exit status on
+    if not args.collect:
+        items = args.shard.items(len(cases))
+        bar = tqdm(items, desc=f"evaluate {args.shard}", unit="scene", disable=args.quiet)
+        for j in bar:
+            pred = _prediction(args, cases[j].name)
+            result = evaluate_case(cases[j], pred["pred"], index=j, config=config)
+            record = {"settings": settings, **pred, "result": _jsonable(result.to_dict())}
+            write_text_atomic(out / "scenes" / f"{cases[j].name}.json", json.dumps(record))
+            judged.append(result)
+            bar.set_postfix(errors=sum(r.error is not None for r in judged))
+    results = _collect(out, [_prediction(args, c.name) | {"name": c.name} for c in cases], settings)
+    summary = summarize(results)
+    _write_tables(out, results, summary, settings, config.fscore_threshold)
+    print(
+        f"wrote {out / 'metrics.md'}: {summary.scenes} scenes evaluated "
+        f"({summary.placed}/{summary.objects} objects placed), {summary.errors} errors, "
+        f"{len(cases) - len(results)} of {len(cases)} cases not yet evaluated"
+    )
+    judged = results if args.collect else judged
+    if judged and all(r.error is not None for r in judged):
+        first = judged[0]
+        print(
+            f"mira-scene evaluate: error: every scene is an error ({len(judged)}), "
+            f"first {first.name}: {first.error}",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def _prediction(args: argparse.Namespace, name: str) -> dict:
+    """What a record of case ``name`` is keyed by: the absolute path of its scene file and the
+    run id its folder's ``poses.json`` records now (None: none, or unreadable)."""
+    from mirascene.formats.manifest import POSES, recorded_run_id
+
+    pred = (Path(args.pred) / name / args.pred_file).resolve()
+    try:
+        rid = recorded_run_id(pred.parent / POSES)
+    except ValueError:  # the evaluation reports it as the scene's error
+        rid = None
+    return {"pred": str(pred), "run_id": rid}
+
+
+def _collect(out: Path, expected: list[dict], settings: dict):
+    """The records under ``out/scenes`` of the cases ``expected`` (``name``, ``pred``,
+    ``run_id``) written with the same settings for the same prediction and run."""
+    from mirascene.evaluate.protocol import SceneResult
+
+    results = []
+    for want in expected:
+        path = out / "scenes" / f"{want['name']}.json"
+        if not path.is_file():
+            continue
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:
+            print(f"warning: {path}: unreadable record ({err}); skipped", file=sys.stderr)
+            continue
+        if not isinstance(record, dict) or record.get("settings") != settings:
+            print(f"warning: {path}: written with other settings; skipped", file=sys.stderr)
+            continue
+        if record.get("pred") != want["pred"]:
+            print(f"warning: {path}: a record of {record.get('pred')}; skipped", file=sys.stderr)
+            continue
+        if record.get("run_id") != want["run_id"]:
+            got = record.get("run_id")
+            print(
+                f"warning: {path}: a record of run {got}, not {want['run_id']}; skipped",
+                file=sys.stderr,
+            )
+            continue
+        results.append(SceneResult.from_dict(record["result"]))
+    return results
+
+
+def _write_tables(out: Path, results, summary, settings: dict, tau: float) -> None:
+    from mirascene.formats.atomic import write_text_atomic
+
+    objects = io.StringIO()
+    w = csv.writer(objects, lineterminator="\n")
+    w.writerow(["scene", "index", "name", "placed", *COLUMNS, "alignment", "status"])
+    for r in results:
+        for o in r.objects:
+            values = [_num(getattr(o, c)) for c in COLUMNS]
+            w.writerow([r.name, o.index, o.name, int(o.placed), *values, o.alignment, o.status])
+    scenes = io.StringIO()
+    w = csv.writer(scenes, lineterminator="\n")
+    w.writerow(["scene", "objects", "placed", *COLUMNS, "frame", "seconds", "error"])
+    for r in results:
+        means = r.means()
+        row = [r.name, len(r.objects), r.placed, *(_num(means[c]) for c in COLUMNS)]
+        w.writerow([*row, r.frame, f"{r.seconds:.2f}", r.error or ""])
+    write_text_atomic(out / "objects.csv", objects.getvalue())
+    write_text_atomic(out / "scenes.csv", scenes.getvalue())
+    doc = {
+        "settings": settings,
+        "columns": list(COLUMNS),
+        "higher_is_better": ["fscore", "iou_3d", "iou_2d"],
+        "summary": asdict(summary),
+        "scenes": [r.to_dict() for r in results],
+    }
+    write_text_atomic(out / "metrics.json", json.dumps(_jsonable(doc), indent=1))
+    write_text_atomic(out / "metrics.md", markdown_table(results, summary, tau))
+
+
+def markdown_table(results, summary, tau: float = 0.1) -> str:
+    """The paper's table: one row per evaluated scene with its *Placed* column (objects placed /
+    ground-truth objects; the others are scored at the worst-case values), the scene-equal
+    ``summary`` mean, then the scenes not evaluated with their errors."""
+    labels = [LABELS[c].format(tau=f"{tau:g}") for c in COLUMNS]
+    lines = [
+        "| Scene | Placed | " + " | ".join(labels) + " |",
+        "| --- | ---: | " + " | ".join("---:" for _ in COLUMNS) + " |",
+    ]
+    for r in results:
+        if r.error is None:
+            means = r.means()
+            cells = " | ".join(format_metric(c, means[c]) for c in COLUMNS)
+            lines.append(f"| {r.name} | {r.placed}/{len(r.objects)} | {cells} |")
+    cells = " | ".join(f"**{format_metric(c, summary.means[c])}**" for c in COLUMNS)
+    placed = f"{summary.placed}/{summary.objects}"
+    lines.append(f"| **Mean ({summary.scenes} scenes)** | {placed} | {cells} |")
+    errors = [r for r in results if r.error is not None]
+    if errors:
+        lines += ["", f"Not evaluated ({len(errors)}):", ""]
+        lines += [f"- `{r.name}`: {r.error}" for r in errors]
+    return "\n".join(lines) + "\n"
+
+
+def format_metric(metric: str, value: float) -> str:
+    """A table cell: ICP-Rot in degrees to 2 decimals, the others to 4; a dash for NaN."""
+    if value is None or not math.isfinite(value):
+        return "–"
+    return f"{value:.2f}" if metric == "icp_rot" else f"{value:.4f}"
+
+
+def _num(value) -> str:
+    return "" if value is None or not math.isfinite(value) else repr(float(value))
+
+
+def _jsonable(obj):
+    """``obj`` with non-finite floats as None (strict JSON) and tuples as lists."""
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

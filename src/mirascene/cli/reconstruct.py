@@ -1,0 +1,213 @@
+"""``mira-scene reconstruct``: image + masks + depth in, a posed compositional scene out.
+
+    mira-scene reconstruct CASE_DIR --out DIR [--oracle] [--solver independent|joint]
+    mira-scene reconstruct CASES_DIR --out DIR [--oracle] [--shard i/n]     (one folder per case)
+    mira-scene reconstruct --image IMG --masks M0.png M1.png ... --depth D.npy --fov 60 --out DIR
+    mira-scene reconstruct --image IMG --masks ... --depth-model moge --depth-weights W --out DIR
+
+The CCM and the occupancy come from a trained model, ``--checkpoint DIR`` (default: the shipped
+checkpoint, see :mod:`mirascene.reconstruction.predict`); ``--oracle`` reads them off a case's
+ground truth
+(``gt/scene_camera.glb``) instead, so every other stage runs without a model.
+
+Stage results are kept in ``OUT/stages/`` (:mod:`mirascene.reconstruction.stages`): a rerun into
+the same
+``--out`` loads what is done and reruns only what changed (one object's stages for one changed
+mask); ``--force STAGE ...`` reruns those stages and every stage after them (give it after the
+case folder).
+
+Each case's ``--out`` folder is replaced as one set at the end
+(:mod:`mirascene.reconstruction.outputs`): files
+of an earlier run that this one does not write are gone, the stage cache is kept, and a failed
+or interrupted run (an error, Ctrl-C, a kill) leaves the folder as it was. ``poses.json``
+records the run id that every other file is checked against (:mod:`mirascene.formats.manifest`).
+
+Exit status: 0 when the scene was written, even if some objects failed (an empty mask, too few
+correspondences): those are listed on stderr and carry their status in ``poses.json`` and
+``report.json``. 1 for bad input, with a message naming the file; nothing is written then.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from mirascene.cli.arguments import positive_float, positive_int, shard_arg
+from mirascene.config import Shard
+from mirascene.reconstruction.stages import STAGES
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "reconstruct",
+        help="reconstruct a posed compositional scene from an image, masks and depth",
+        description="Crop, predict, paste, correspond, align, mesh, assemble and export.",
+    )
+    p.add_argument("case", nargs="?", metavar="CASE_DIR", help="a case folder, or a folder of them")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--image", metavar="IMG", help="input image (instead of a case folder)")
+    p.add_argument("--masks", nargs="+", metavar="MASK", help="one binary PNG per object")
+    p.add_argument("--depth", metavar="FILE", help="depth map (.npy, or 16-bit .png)")
+    p.add_argument(
+        "--depth-scale",
+        type=positive_float,
+        help="metres per depth unit, any format (default: 1 for .npy, 1e-3 for 16-bit PNG mm)",
+    )
+    p.add_argument(
+        "--depth-model",
+        choices=("moge", "depth-anything"),
+        help="estimate the depth with a monocular model instead of --depth",
+    )
+    p.add_argument("--depth-weights", metavar="DIR", help="local weights of --depth-model")
+    p.add_argument("--fov", type=positive_float, metavar="DEG", help="horizontal field of view")
+    p.add_argument("--intrinsics", metavar="FILE", help="3 x 3 intrinsics (.npy or text)")
+    p.add_argument("--oracle", action="store_true", help="ground-truth CCM and occupancy")
+    p.add_argument("--checkpoint", metavar="DIR", help="a trained model (default: the shipped one)")
+    p.add_argument("--seed", type=int, default=0, help="sampling seed of the model (default: 0)")
+    p.add_argument("--steps", type=positive_int, help="sampling steps (default: the checkpoint's)")
+    p.add_argument("--solver", choices=("independent", "joint"), default="independent")
+    p.add_argument(
+        "--ccm-resolution",
+        type=positive_int,
+        help="crop size R (default: the model's; 296 with --oracle)",
+    )
+    p.add_argument("--occupancy-resolution", type=positive_int, default=64, help="oracle N")
+    p.add_argument(
+        "--oracle-mesh",
+        choices=("gt", "occupancy"),
+        default="gt",
+        help="oracle meshes: the GT mesh, or marching cubes of its occupancy (default: gt)",
+    )
+    p.add_argument(
+        "--force",
+        nargs="+",
+        choices=STAGES,
+        default=(),
+        metavar="STAGE",
+        help=f"recompute these stages and all after them ({', '.join(STAGES)})",
+    )
+    p.add_argument("--shard", type=shard_arg, default=Shard(), metavar="i/n")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    _check_arguments(args)
+    out = Path(args.out)
+    if args.image:
+        scene = read_inputs(args)
+        _summarise(Path(args.image).name, out, reconstruct(args, scene, None, out))
+        return 0
+    from mirascene.depth import load_case_depth
+    from mirascene.formats.cases import find_cases, read_case
+    from mirascene.reconstruction.pipeline import SceneInput
+
+    root = Path(args.case)
+    cases = [root] if (root / "input" / "scene.png").is_file() else find_cases(root)
+    if not cases:
+        raise ValueError(f"{root}: no case folders (input/scene.png) found")
+    model = None if args.oracle else build_predictor(args, None, None)  # one for all cases
+    for j in args.shard.items(len(cases)):
+        case_dir = cases[j]
+        dest = out if len(cases) == 1 else out / case_dir.name
+        case = read_case(case_dir, gt=args.oracle)  # ground truth only for --oracle
+        scene = SceneInput(case.image, case.masks, load_case_depth(case_dir))
+        _summarise(case_dir.name, dest, reconstruct(args, scene, case, dest, model))
+    return 0
+
+
+def reconstruct(args, scene, case, dest: Path, predictor=None) -> dict:
+    """Reconstruct ``scene`` into ``dest`` (stage cache ``dest/stages``) as one set: in a fresh
+    folder beside it that replaces it at the end (:mod:`mirascene.formats.transaction`), so that a
+    failed or interrupted run leaves ``dest`` as it was, cache included; returns the report."""
+    from mirascene.formats.transaction import replacing
+    from mirascene.reconstruction.outputs import write_outputs
+    from mirascene.reconstruction.pipeline import ReconstructionConfig, Reconstructor
+
+    if predictor is None:
+        predictor = build_predictor(args, scene, case)
+    r = args.ccm_resolution or getattr(predictor, "ccm_resolution", 296)
+    config = ReconstructionConfig(ccm_resolution=r, solver=args.solver)
+    with replacing(dest) as tmp:
+        rec = Reconstructor(predictor, config, cache_dir=tmp / "stages", force=args.force)(scene)
+        return write_outputs(tmp, scene, rec)
+
+
+def build_predictor(args: argparse.Namespace, scene, case):
+    """The ``predict`` stage: the oracle of ``case``'s ground truth (``--oracle``), else the
+    trained model of ``--checkpoint`` (None: the shipped one)."""
+    if args.oracle:
+        from mirascene.reconstruction.pipeline import OraclePredictor
+
+        if case is None or case.objects is None:
+            raise ValueError("--oracle needs a case folder with ground truth (gt/scene_camera.glb)")
+        return OraclePredictor(
+            [o.mesh for o in case.objects],
+            [o.pose for o in case.objects],
+            scene.depth,
+            occupancy_resolution=args.occupancy_resolution,
+            exact_mesh=args.oracle_mesh == "gt",
+        )
+    from mirascene.reconstruction.predict import load_predictor
+
+    return load_predictor(args.checkpoint, seed=args.seed, steps=args.steps)
+
+
+def read_inputs(args: argparse.Namespace):
+    """The ``SceneInput`` of ``--image``, ``--masks`` and ``--depth`` / ``--depth-model``."""
+    from mirascene.formats.images import read_image, read_masks
+    from mirascene.reconstruction.pipeline import SceneInput
+
+    image = read_image(args.image)
+    masks = read_masks(args.masks, image.shape[:2])
+    if args.depth_model:
+        from mirascene.depth.monocular import estimate_depth
+
+        depth = estimate_depth(
+            args.depth_model,
+            args.depth_weights,
+            image,
+            fov_deg=args.fov,
+            intrinsics=args.intrinsics,
+        )
+    else:
+        from mirascene.depth import load_depth
+
+        depth = load_depth(
+            args.depth,
+            fov_deg=args.fov,
+            intrinsics=args.intrinsics,
+            scale=args.depth_scale,
+            size=image.shape[:2],
+        )
+    return SceneInput(image, masks, depth)
+
+
+def _check_arguments(args: argparse.Namespace) -> None:
+    if args.depth_weights and not args.depth_model:
+        raise ValueError("--depth-weights goes with --depth-model")
+    if args.depth_model and not args.depth_weights:
+        raise ValueError(f"--depth-model {args.depth_model} needs --depth-weights DIR")
+    if args.depth and args.depth_model:
+        raise ValueError("give one depth source: --depth FILE or --depth-model, not both")
+    if not (args.image or args.masks):
+        if not args.case:
+            raise ValueError("give a case folder (or a folder of them), or --image and --masks")
+        if args.depth or args.depth_model:
+            raise ValueError("a case folder brings its own depth; --depth goes with --image")
+        return
+    if args.case:
+        raise ValueError("give a case folder or --image and --masks, not both")
+    if not (args.image and args.masks):
+        raise ValueError("--image and --masks go together")
+    if not (args.depth or args.depth_model):
+        raise ValueError("--image needs a depth source: --depth FILE or --depth-model")
+
+
+def _summarise(name: str, dest: Path, report: dict) -> None:
+    bad = [o for o in report["objects"] if o["status"] != "ok"]
+    for o in bad:
+        print(f"{name}: object {o['index']:03d} {o['status']}: {o['message']}", file=sys.stderr)
+    print(
+        f"{name}: {len(report['objects']) - len(bad)} of {len(report['objects'])} objects -> {dest}"
+    )

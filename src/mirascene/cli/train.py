@@ -1,0 +1,129 @@
+"""``mira-scene train``: one training stage into a run directory (paper, Sec. "Training
+Pipeline", Appendix "Training Settings").
+
+mira-scene train --preset tiny --stage vae      --data DATA --out runs/vae
+mira-scene train --preset tiny --stage pretrain --data DATA --out runs/pre --vae runs/vae
+mira-scene train --preset tiny --stage finetune --data SCENES --out runs/ft --init runs/pre
+mira-scene train ... --out RUN --resume [--steps N]
+mira-scene train --preset paper --stage pretrain ... --dinov2 weights/dinov2-large
+
+``--dinov2 DIR`` loads pretrained DINOv2 weights (a local ``transformers`` folder: config.json +
+model.safetensors, e.g. a ``facebook/dinov2-large`` snapshot; never downloaded) into the frozen
+encoder before training; the run's ``model.safetensors`` then carries them to fine-tuning
+(``--init``) and inference. It must match the preset's encoder (``paper``: ViT-L/14 at 518 px).
+
+Under torchrun (DistributedDataParallel, gloo on CPU, NCCL on CUDA)::
+
+    torchrun --standalone --nproc_per_node 2 -m mirascene.cli train --preset tiny ...
+
+Every TrainConfig field is an option (``--steps``, ``--batch-size``, ``--lr`` ...) overriding
+the preset; with ``--resume`` they override the run's saved config instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from mirascene.cli.arguments import add_config_arguments, config_from_args
+from mirascene.config import PRESETS
+
+
+def register(sub) -> None:
+    from mirascene.train.config import TrainConfig
+
+    p = sub.add_parser(
+        "train",
+        help="train the VAE or the co-generation model (pretrain / finetune)",
+        description="Train one stage (vae | pretrain | finetune) into a run directory.",
+    )
+    p.add_argument("--preset", choices=PRESETS, default="paper", help="(default: paper)")
+    p.add_argument("--data", required=True, metavar="DIR", help="training data directory")
+    p.add_argument("--out", required=True, metavar="RUN", help="run directory to write")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--init", metavar="RUN", help="initialise the model from this run / folder")
+    p.add_argument("--vae", metavar="RUN", help="the frozen VAE (a vae run) of pretrain/finetune")
+    p.add_argument(
+        "--dinov2",
+        metavar="DIR",
+        help="pretrained DINOv2 weights for the encoder (local transformers folder, not --init)",
+    )
+    p.add_argument("--val-data", metavar="DIR", help="validation data (default: --data)")
+    p.add_argument("--families", nargs="+", metavar="F", help="train on these families only")
+    p.add_argument("--exclude-families", nargs="+", default=[], metavar="F", help="hold these out")
+    p.add_argument("--val-families", nargs="+", metavar="F", help="validate on these only")
+    p.add_argument("--device", choices=("cpu", "cuda"), help="(default: cuda when available)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_config_arguments(p, TrainConfig, "training settings (override the preset)")
+    p.set_defaults(run=run)
+
+
+def _configs(args: argparse.Namespace):
+    """The train and model configs: the preset's, or the run's own with ``--resume``."""
+    from mirascene.model.config import ModelConfig, VAEConfig, config_from_dict, preset
+    from mirascene.train import checkpoint as ckpt
+    from mirascene.train.config import TrainConfig, train_preset
+
+    if not args.resume:
+        base = train_preset(args.preset, args.stage or "pretrain", args.layout or "ccm")
+        train_config = config_from_args(base, args)
+        return train_config, preset(args.preset, train_config.layout)
+    body = ckpt.read_run_config(args.out, train=True)
+    train_config = config_from_args(config_from_dict(TrainConfig, body["train"]), args)
+    if body["config_class"] == VAEConfig.__name__:
+        vae = config_from_dict(VAEConfig, body["config"])
+        model_config = dataclasses.replace(preset(args.preset, train_config.layout), vae=vae)
+    else:
+        model_config = config_from_dict(ModelConfig, body["config"])
+    return train_config, model_config
+
+
+def _check_dinov2(args: argparse.Namespace, train_config, model_config) -> None:
+    """``--dinov2`` fits this run: a co-generation stage started afresh (a resumed run or an
+    ``--init`` run already holds its encoder's weights, which would replace the folder's) with
+    a ``dinov2`` encoder of the folder's sizes."""
+    from mirascene.model.encoders import check_dinov2_folder
+
+    if args.dinov2 is None:
+        return
+    if train_config.stage == "vae":
+        raise ValueError("--dinov2: stage 'vae' has no image encoder")
+    for flag, given in (("--resume", args.resume), ("--init", args.init)):
+        if given:
+            raise ValueError(
+                f"--dinov2 with {flag}: that run's model.safetensors already holds the encoder"
+            )
+    check_dinov2_folder(model_config.encoder, args.dinov2)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mirascene.model.encoders import use_dinov2_weights
+    from mirascene.train.loop import DataSpec, train
+
+    train_config, model_config = _configs(args)
+    _check_dinov2(args, train_config, model_config)
+    data = DataSpec(
+        train=args.data,
+        val=args.val_data,
+        families=tuple(args.families) if args.families else None,
+        exclude_families=tuple(args.exclude_families),
+        val_families=tuple(args.val_families) if args.val_families else None,
+    )
+    with use_dinov2_weights(args.dinov2):  # CoGenModel(model_config) in the loop loads them
+        result = train(
+            train_config,
+            model_config,
+            data,
+            args.out,
+            resume=args.resume,
+            init=args.init,
+            vae_source=args.vae,
+            device=args.device,
+            progress=not args.quiet,
+        )
+    val = "" if result.validation is None else f", validation {result.validation.as_dict('')}"
+    print(
+        f"{train_config.stage}: {result.step} steps in {result.seconds:.1f} s, "
+        f"loss {result.loss:.4f}{val}; run in {result.run}"
+    )
+    return 0

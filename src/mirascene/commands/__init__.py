@@ -1,1 +1,0 @@
-"""The subcommands of ``mira-scene``, one module each (``register`` and ``run``)."""

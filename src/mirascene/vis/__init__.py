@@ -1,0 +1,1 @@
+"""Pictures of data and results: colour maps (:mod:`mirascene.vis.colors`)."""

@@ -1,0 +1,62 @@
+"""Fixtures of the command tests: one generated case, as loose files, and a stub
+``mirascene.reconstruction.predict`` whose predictor is that case's oracle."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from mirascene.assets import AssetLibrary
+from mirascene.data.config import data_preset
+from mirascene.data.generate import generate
+from mirascene.depth import load_case_depth
+from mirascene.formats.cases import find_cases, read_case
+from mirascene.reconstruction.pipeline import OraclePredictor
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    """A generated one-scene case: its folder, the case and its depth."""
+    out = tmp_path_factory.mktemp("inputs")
+    library = AssetLibrary(sources=("procedural",))
+    generate("scenes", out, 1, data_preset("tiny"), library, seed=3, progress=False)
+    case_dir = find_cases(out / "cases")[0]
+    return case_dir, read_case(case_dir), load_case_depth(case_dir)
+
+
+@pytest.fixture
+def files(source, tmp_path):
+    """The case as loose files: scene.png, mask_NNN.png, depth.npy (NaN where invalid), K.npy."""
+    _, case, depth = source
+    Image.fromarray(case.image).save(tmp_path / "scene.png")
+    for k, m in enumerate(case.masks):
+        Image.fromarray(m.astype(np.uint8) * 255).save(tmp_path / f"mask_{k:03d}.png")
+    np.save(tmp_path / "depth.npy", np.where(depth.valid, depth.depth, np.nan))
+    np.save(tmp_path / "K.npy", depth.camera.intrinsics)
+    return tmp_path
+
+
+@pytest.fixture
+def model(source, monkeypatch):
+    """A stub ``mirascene.reconstruction.predict`` whose ``load_predictor`` returns the case's
+    oracle."""
+    _, case, depth = source
+    calls = []
+
+    def load_predictor(checkpoint=None, **kwargs):
+        calls.append({"checkpoint": checkpoint} | kwargs)
+        return OraclePredictor(
+            [o.mesh for o in case.objects],
+            [o.pose for o in case.objects],
+            depth,
+            occupancy_resolution=32,
+        )
+
+    stub = types.ModuleType("mirascene.reconstruction.predict")
+    stub.load_predictor = load_predictor
+    monkeypatch.setitem(sys.modules, "mirascene.reconstruction.predict", stub)
+    return calls
