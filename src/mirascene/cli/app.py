@@ -136,5 +136,3 @@ def _one_line(err: BaseException) -> str:
     if isinstance(err, ImportError):
         text += " (an optional dependency of this command may be missing)"
     return f"{text} ({TRACEBACK_ENV}=1 shows the traceback)"
-
-
