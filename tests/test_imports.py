@@ -22,6 +22,7 @@ LAYERS = (
     ("mirascene.assets",),
     ("mirascene.render",),
     ("mirascene.data", "mirascene.depth"),
+    ("mirascene.segment", "mirascene.physics"),
     ("mirascene.evaluate",),
     ("mirascene.model",),
     ("mirascene.train",),
