@@ -7,44 +7,81 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import types
 import typing
 
 from mirascene.config import field_docs
 
 
-def add_config_arguments(parser: argparse.ArgumentParser, cls: type, title: str) -> None:
+def add_config_arguments(
+    parser: argparse.ArgumentParser, cls: type, title: str, prefix: str = ""
+) -> None:
     """One ``--field-name`` option per field of dataclass ``cls``; defaults stay ``None`` so
-    that only what the user gives overrides the preset."""
+    that only what the user gives overrides the preset.
+
+    A ``Literal`` field becomes a choice, a ``bool`` a ``--x / --no-x`` pair, a ``tuple`` a
+    list of values, ``X | None`` an ``X`` option, and a field that is itself a config dataclass
+    its own group of options named ``--field-subfield`` (``prefix`` carries the outer names).
+    The help is the field's docstring and its default, read from the dataclass (never
+    restated).
+    """
     group = parser.add_argument_group(title)
     hints = typing.get_type_hints(cls)
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
-        hint = hints[f.name]
-        flag = "--" + f.name.replace("_", "-")
-        help_text = f"{docs[f.name]} (default: {f.default})".replace("%", "%%")
-        if typing.get_origin(hint) is tuple:
+        hint = _strip_none(hints[f.name])
+        name = prefix + f.name
+        if dataclasses.is_dataclass(hint):
+            add_config_arguments(parser, hint, f"{title}: {f.name}", prefix=name + "__")
+            continue
+        flag = "--" + name.replace("__", "-").replace("_", "-")
+        help_text = f"{docs[f.name]} (default: {_default(f)})".replace("%", "%%")
+        common = {"dest": name, "default": None, "help": help_text}
+        origin = typing.get_origin(hint)
+        if origin is typing.Literal:
+            choices = typing.get_args(hint)
+            group.add_argument(flag, type=type(choices[0]), choices=choices, **common)
+        elif origin is tuple:
             (elem, *_) = typing.get_args(hint)
-            group.add_argument(
-                flag, type=elem, nargs="+", default=None, help=help_text, metavar=f.name.upper()
-            )
+            group.add_argument(flag, type=elem, nargs="+", metavar=f.name.upper(), **common)
         elif hint is bool:
-            group.add_argument(
-                flag, action=argparse.BooleanOptionalAction, default=None, help=help_text
-            )
+            group.add_argument(flag, action=argparse.BooleanOptionalAction, **common)
         else:
-            group.add_argument(
-                flag, type=hint, default=None, help=help_text, metavar=f.name.upper()
-            )
+            group.add_argument(flag, type=hint, metavar=f.name.upper(), **common)
 
 
-def config_from_args(base, args: argparse.Namespace):
-    """``base`` with the fields the user set on the command line replaced."""
+def config_from_args(base, args: argparse.Namespace, prefix: str = ""):
+    """``base`` with the fields the user set on the command line replaced (nested config
+    fields too, from the options :func:`add_config_arguments` made for them)."""
     changes = {}
     for f in dataclasses.fields(base):
-        value = getattr(args, f.name, None)
+        name = prefix + f.name
+        current = getattr(base, f.name)
+        if dataclasses.is_dataclass(current) and not isinstance(current, type):
+            nested = config_from_args(current, args, prefix=name + "__")
+            if nested is not current:
+                changes[f.name] = nested
+            continue
+        value = getattr(args, name, None)
         if value is not None:
             changes[f.name] = tuple(value) if isinstance(value, list) else value
-    return dataclasses.replace(base, **changes)
+    return dataclasses.replace(base, **changes) if changes else base
+
+
+def _strip_none(hint):
+    """``X | None`` (or ``Optional[X]``) -> ``X``; anything else unchanged."""
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) in (typing.Union, types.UnionType) and type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        if len(rest) == 1:
+            return rest[0]
+    return hint
+
+
+def _default(f: dataclasses.Field):
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
 
 
 def fraction(text: str) -> float:
