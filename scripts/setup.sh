@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Install mirascene (editable, with the chosen extras) into ./.venv: torch==2.13.0 first (pip's
-# configured index decides CPU or CUDA build; the project machines' gives the CPU one), then MoGe.
+# configured index decides CPU or CUDA build; the project machines' gives the CPU one), then the
+# package with every dependency held to the tested versions of constraints.txt, then MoGe
+# (requirements/moge.txt, without its declared requirements).
 #
 #   bash scripts/setup.sh            runtime only (enough for `mira-scene demo`)
 #   bash scripts/setup.sh --test     + pytest, hypothesis, open3d-cpu, pot (cross-check peers),
@@ -8,6 +10,8 @@
 #   bash scripts/setup.sh --bench    + open3d-cpu (benchmark peer)
 #   bash scripts/setup.sh --dev      + ruff, and all of --test and --bench
 #   bash scripts/setup.sh --viewer   + viser (mira-scene view);  --physics  + mujoco, coacd
+#   bash scripts/setup.sh --moge     + opencv-python-headless (what MoGe's helpers import)
+# NO_CONSTRAINTS=1 installs the newest allowed versions instead of constraints.txt's.
 # --test, --bench, --dev apt-get install libusb-1.0-0 (open3d needs it) when ldconfig lacks it,
 # and --test / --dev Debian's chromium when no chromium is on PATH.
 # PYTHON=/path/to/python overrides the interpreter (default: python3.11, else python3 >= 3.10).
@@ -21,8 +25,9 @@ for arg in "$@"; do
     --bench) extras+=(bench) ;;
     --viewer) extras+=(viewer) ;;
     --physics) extras+=(physics) ;;
-    --dev) extras+=(dev test bench) ;;
-    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
+    --moge) extras+=(moge) ;;
+    --dev) extras+=(dev test bench moge) ;;
+    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
     *) echo "scripts/setup.sh: unknown option '$arg' (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -58,11 +63,9 @@ pip=(.venv/bin/python -m pip install --quiet --disable-pip-version-check)
 "${pip[@]}" torch==2.13.0
 spec="."
 if [ ${#extras[@]} -gt 0 ]; then spec=".[$(IFS=,; echo "${extras[*]}")]"; fi
-"${pip[@]}" -e "$spec"
-# MoGe for monocular depth (mirascene.depth.moge), every mode: dlr-moge repackages microsoft/MoGe
-# and dlr-utils3d its geometry helpers; --no-deps leaves out their declared requirements (gradio,
-# opencv-python, torchvision, matplotlib, moderngl, click, dlr-pipeline), which inference does
-# not use; the cv2 that MoGe imports at module level is a placeholder module put in sys.modules
-# by mirascene.depth.moge (see pyproject.toml).
-"${pip[@]}" --no-deps dlr-moge==2.0.0 dlr-utils3d==1.3
+constraints=()
+[ "${NO_CONSTRAINTS:-0}" = 1 ] || constraints=(-c constraints.txt)
+"${pip[@]}" "${constraints[@]}" -e "$spec"
+# MoGe (mirascene.depth.moge): see requirements/moge.txt for why --no-deps.
+"${pip[@]}" --no-deps -r requirements/moge.txt
 echo "scripts/setup.sh: ready (.venv, extras: ${extras[*]:-none})"

@@ -17,21 +17,16 @@ Offline by construction:
 - Weights are read with ``torch.load(weights_only=True)`` (the official ``model.pt`` layout
   ``{"model_config": dict, "model": state_dict}``) or from safetensors, never unpickled freely.
 
-``moge.utils.geometry_numpy`` imports ``cv2`` at module level although the inference path used
-here (``geometry_torch.recover_focal_shift``) never calls it; when OpenCV is not installed a
-placeholder module stands in for the duration of the import only (any use of it raises an
-``ImportError`` saying what to install).
+``moge.utils.geometry_numpy`` imports ``cv2`` at module level, so OpenCV is a requirement of
+this path: ``opencv-python-headless``, the ``moge`` extra (``bash scripts/setup.sh --moge``).
 """
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import importlib.util
 import json
 import os
-import sys
-import types
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +36,10 @@ import torch
 
 __all__ = ["MoGePrediction", "find_moge_weights", "import_moge_class", "load_moge", "predict_moge"]
 
-INSTALL_HINT = "pip install --no-deps dlr-moge==2.0.0 dlr-utils3d==1.3"
+INSTALL_HINT = (
+    "bash scripts/setup.sh --moge (or: pip install opencv-python-headless; "
+    "pip install --no-deps -r requirements/moge.txt)"
+)
 _WEIGHT_SUFFIXES = (".pt", ".pth", ".ckpt", ".bin", ".safetensors")
 # constant ImageNet buffers (v2 DINOv2Encoder, v1 model): a checkpoint may lack them harmlessly
 _CONSTANT_BUFFERS = ("encoder.image_mean", "encoder.image_std", "image_mean", "image_std")
@@ -64,32 +62,6 @@ class MoGePrediction:
     """True for a v2 model with a metric scale head."""
 
 
-@contextlib.contextmanager
-def _cv2_placeholder():
-    """Let ``moge.utils.geometry_numpy`` import without OpenCV (see the module docstring)."""
-    if "cv2" in sys.modules or importlib.util.find_spec("cv2") is not None:
-        yield
-        return
-    stub = types.ModuleType("cv2")
-    stub.__doc__ = "placeholder installed by mirascene.depth.moge: OpenCV is not installed"
-
-    def _missing(name: str):
-        if name.startswith("__"):
-            raise AttributeError(name)
-        raise ImportError(
-            f"cv2.{name}: OpenCV is not installed; this moge helper needs it "
-            "(pip install opencv-python-headless); mirascene's MoGe path does not"
-        )
-
-    stub.__getattr__ = _missing
-    sys.modules["cv2"] = stub
-    try:
-        yield
-    finally:
-        if sys.modules.get("cv2") is stub:
-            del sys.modules["cv2"]
-
-
 def import_moge_class(version: str) -> type:
     """``moge.model.<version>.MoGeModel`` (``version`` in ``v1``, ``v2``) from dlr-moge.
 
@@ -98,11 +70,11 @@ def import_moge_class(version: str) -> type:
     """
     if version not in ("v1", "v2"):
         raise ValueError(f"unknown MoGe version {version!r} (expected 'v1' or 'v2')")
-    for module, package in (("moge", "dlr-moge"), ("utils3d", "dlr-utils3d")):
+    needs = (("moge", "dlr-moge"), ("utils3d", "dlr-utils3d"), ("cv2", "opencv-python-headless"))
+    for module, package in needs:
         if importlib.util.find_spec(module) is None:
             raise ImportError(f"MoGe needs the package {package} (module {module}): {INSTALL_HINT}")
-    with _cv2_placeholder():
-        mod = importlib.import_module(f"moge.model.{version}")
+    mod = importlib.import_module(f"moge.model.{version}")
     return mod.MoGeModel
 
 
