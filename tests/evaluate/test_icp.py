@@ -6,15 +6,17 @@ import pytest
 import trimesh
 
 from mirascene.evaluate.icp import (
-    RobustIcpConfig,
     estimate_normals,
     icp_point_to_plane,
     icp_point_to_point,
-    robust_icp,
     trimmed_chamfer,
     voxel_downsample,
 )
 from mirascene.evaluate.metrics import chamfer_distance, sample_surface
+from mirascene.evaluate.robust_icp import (
+    RobustIcpConfig,
+    robust_icp,
+)
 from mirascene.geometry.transforms import axis_angle_to_matrix, rotation_angle, rotation_z
 
 

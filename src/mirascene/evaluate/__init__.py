@@ -6,12 +6,9 @@ and the worst-case values of objects a prediction lacks)."""
 
 from mirascene.evaluate.icp import (
     IcpResult,
-    RobustIcpConfig,
-    RobustIcpResult,
     estimate_normals,
     icp_point_to_plane,
     icp_point_to_point,
-    robust_icp,
     trimmed_chamfer,
     voxel_downsample,
 )
@@ -51,6 +48,11 @@ from mirascene.evaluate.protocol import (
     evaluate_scene,
     evaluation_frame,
     summarize,
+)
+from mirascene.evaluate.robust_icp import (
+    RobustIcpConfig,
+    RobustIcpResult,
+    robust_icp,
 )
 
 __all__ = [

@@ -16,7 +16,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mirascene.assets.types import PosedObject
-from mirascene.evaluate.icp import RobustIcpConfig
 from mirascene.evaluate.metrics import (
     SurfaceSamples,
     aabb_iou,
@@ -25,6 +24,7 @@ from mirascene.evaluate.metrics import (
     nearest_distances,
     sample_surface,
 )
+from mirascene.evaluate.robust_icp import RobustIcpConfig
 from mirascene.geometry.transforms import project_to_rotation
 from mirascene.geometry.types import PinholeCamera
 

@@ -15,7 +15,7 @@ and posed by the node's Sim(3).
   ``c2w`` or when asked for. The yaw sweep of the robust ICP turns about the frame's up axis.
 - **Object geometry** (CD, FS@0.1, EMD). Each object's two point sets are normalised
   independently per axis into ``[-0.95, 0.95]^3`` (the release's normalisation), the prediction
-  is aligned to the ground truth by :func:`~mirascene.evaluate.icp.robust_icp`, then
+  is aligned to the ground truth by :func:`~mirascene.evaluate.robust_icp.robust_icp`, then
   CD (squared form), FS@``tau`` on all samples and EMD on the first ``emd_samples`` of each.
 - **Scene layout, 3D-IoU.** Each scene is normalised by its own bounding box (centre at the
   origin, longest side 1), all placed predicted objects are merged, one robust ICP from them to
@@ -52,7 +52,7 @@ from mirascene.evaluate.alignment import (
     silhouettes,
 )
 from mirascene.evaluate.correspondence import CorrespondenceResult, evaluate_correspondence
-from mirascene.evaluate.icp import RobustIcpConfig, RobustIcpResult, robust_icp
+from mirascene.evaluate.robust_icp import RobustIcpConfig, RobustIcpResult, robust_icp
 from mirascene.evaluate.metrics import (
     IcpRotation,
     add_s,
