@@ -8,7 +8,9 @@ OUT/pcm.npy, depth.png   the scene point map and its depth as colours
 OUT/overlay.png          the input with the posed meshes drawn over it
 OUT/novel.png            the scene from a viewpoint turned about its centre
 OUT/report.json          stage times, which objects each stage computed or loaded, statuses,
-                         the run id and the manifest of every other file (size, SHA-256)
+                         the run id and the manifest of every other file (size, SHA-256), and
+                         the provenance: package version, the resolved reconstruction config,
+                         the predictor's fingerprint (weights digest, sampling, seed)
 OUT/stages/              the cached stage results (written by the Reconstructor, see
                          mirascene.reconstruction.stages), when it was given
                          ``cache_dir=OUT/stages``
@@ -111,6 +113,7 @@ def write_outputs(folder: str | os.PathLike, scene: SceneInput, rec: Reconstruct
         ],
         "depth_source": d.source,
         "depth_far_pixels": d.far_pixels,
+        "provenance": json.loads(json.dumps(rec.provenance, default=str)),
     }
     write_text_atomic(out / REPORT, json.dumps(report, indent=2))
     return report

@@ -17,6 +17,7 @@ stages, and ``force`` reruns the stages named and every stage after them.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
+from mirascene import __version__
 from mirascene.depth import DepthMap
 from mirascene.geometry import (
     crop_image,
@@ -90,6 +92,10 @@ class Reconstruction:
     """Seconds per stage."""
     stages: dict = field(default_factory=dict)
     """Per stage: ``{"seconds", "computed": [k, ...], "cached": [k, ...]}`` (object indices)."""
+    provenance: dict = field(default_factory=dict)
+    """What made it: ``{"version", "config" (the resolved :class:`ReconstructionConfig`),
+    "predictor" (its fingerprint: weights digest, sampling settings, seed)}``; written into
+    ``report.json``."""
 
 
 class Predictor(Protocol):
@@ -173,7 +179,12 @@ class Reconstructor:
         objects = tuple(map(_assemble, range(len(crops)), crops, fits, meshes, pairs))
         ccms, valid = _stack(pasted, scene.image.shape[:2])
         timings = {stage: r["seconds"] for stage, r in run.report.items()}
-        return Reconstruction(objects, ccms, valid, timings, run.report)
+        provenance = {
+            "version": __version__,
+            "config": dataclasses.asdict(self.config),
+            "predictor": self.predictor.fingerprint(),
+        }
+        return Reconstruction(objects, ccms, valid, timings, run.report, provenance)
 
     def _crop(self, scene: SceneInput, k: int):
         cfg = self.config

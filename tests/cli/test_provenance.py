@@ -1,0 +1,33 @@
+"""``report.json`` says what made the folder: the package version, the resolved reconstruction
+config (as the command line set it) and the predictor's fingerprint."""
+
+import dataclasses
+import json
+
+from mirascene import __version__
+from mirascene.cli import main
+from mirascene.reconstruction.pipeline import ReconstructionConfig
+
+
+def _run(files, *extra, resolution="48"):
+    masks = sorted(str(p) for p in files.glob("mask_*.png"))
+    args = ["reconstruct", "--image", str(files / "scene.png"), "--masks", *masks]
+    args += ["--depth", str(files / "depth.npy"), "--intrinsics", str(files / "K.npy")]
+    assert main([*args, "--ccm-resolution", resolution, "--out", str(files / "out"), *extra]) == 0
+    return json.loads((files / "out" / "report.json").read_text())["provenance"]
+
+
+def test_report_records_version_resolved_config_and_predictor(files, model):
+    prov = _run(files)
+    expected = ReconstructionConfig(ccm_resolution=48)
+    assert prov["version"] == __version__
+    assert prov["config"] == json.loads(json.dumps(dataclasses.asdict(expected)))
+    assert prov["predictor"].startswith("oracle")  # the stub predictor's own fingerprint
+
+
+def test_a_different_setting_is_visible_in_the_report(files, model):
+    a = _run(files)["config"]
+    b = _run(files, resolution="40")["config"]
+    assert a["ccm_resolution"] == 48 and b["ccm_resolution"] == 40
+    rest = "ccm_resolution"
+    assert {k: v for k, v in a.items() if k != rest} == {k: v for k, v in b.items() if k != rest}
