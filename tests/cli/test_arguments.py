@@ -80,3 +80,18 @@ def test_the_pipeline_config_builds_nested_solver_and_alignment_options():
     cfg = config_from_args(ReconstructionConfig(), args)
     assert cfg.solver == "joint" and cfg.align.alpha == 0.05
     assert cfg.correspondence == ReconstructionConfig().correspondence
+
+
+def test_one_device_policy():
+    import torch
+
+    from mirascene.cli.arguments import add_device_argument, resolve_device
+
+    p = argparse.ArgumentParser()
+    add_device_argument(p)
+    assert p.parse_args([]).device == "auto"
+    expected = "cuda" if torch.cuda.is_available() else "cpu"
+    assert resolve_device("auto") == expected and resolve_device("cpu") == "cpu"
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            resolve_device("cuda")

@@ -108,6 +108,33 @@ def positive_float(text: str) -> float:
     return value
 
 
+DEVICES = ("auto", "cpu", "cuda")
+"""The ``--device`` choices of every command that runs a model."""
+
+
+def add_device_argument(parser: argparse.ArgumentParser) -> None:
+    """The one ``--device`` policy: ``auto`` (the default) is CUDA when available, else CPU."""
+    parser.add_argument(
+        "--device",
+        choices=DEVICES,
+        default="auto",
+        help="where models run: auto (CUDA when available, else CPU), cpu or cuda",
+    )
+
+
+def resolve_device(name: str) -> str:
+    """``auto`` -> ``cuda`` or ``cpu`` (as :func:`torch.cuda.is_available` says); ``cuda``
+    without a CUDA device is a one-line error, not a late failure inside a model."""
+    import torch
+
+    if name not in DEVICES:
+        raise ValueError(f"--device {name!r}: choose one of {', '.join(DEVICES)}")
+    available = torch.cuda.is_available()
+    if name == "cuda" and not available:
+        raise ValueError("--device cuda: no CUDA device is available (torch sees none)")
+    return ("cuda" if available else "cpu") if name == "auto" else name
+
+
 def shard_arg(text: str):
     """``--shard i/n`` as a :class:`mirascene.config.Shard`."""
     from mirascene.config import Shard
@@ -118,11 +145,27 @@ def shard_arg(text: str):
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
+def check_sampling_arguments(args: argparse.Namespace) -> None:
+    """``--seed`` in ``[0, 2**63 - 1]`` and ``--steps`` (where the command has it) in
+    ``[1, MAX_SAMPLING_STEPS]``, else a one-line ``ValueError``; a command calls it before any
+    work, so that nothing is written for a bad value."""
+    from mirascene.config import MAX_SAMPLING_STEPS, check_int_range, check_seed
+
+    if getattr(args, "seed", None) is not None:
+        check_seed(args.seed, "--seed")
+    if getattr(args, "steps", None) is not None:
+        check_int_range(args.steps, 1, MAX_SAMPLING_STEPS, "--steps")
+
+
 __all__ = [
+    "DEVICES",
     "add_config_arguments",
+    "add_device_argument",
+    "check_sampling_arguments",
     "config_from_args",
     "fraction",
     "positive_float",
     "positive_int",
+    "resolve_device",
     "shard_arg",
 ]
