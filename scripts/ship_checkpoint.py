@@ -7,6 +7,8 @@ WORK is the folder of ``scripts/train_tiny.sh`` (``objects/``, ``scenes/``, ``va
 weights when it kept an EMA), ``vae/`` (no optimizer state) and ``training.json``: the data
 seeds and counts, the held-out families, each stage's steps, wall time and last validation, all
 read from the run folders themselves.
+It also writes ``checksums.json``, the SHA-256 of the config and weight files, which
+:func:`mirascene.reconstruction.predict.load_checkpoint` checks on every load.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mirascene.model.checkpoint import write_checksums
 from mirascene.train.metrics import read_metrics
 
 
@@ -85,6 +88,7 @@ def main(work: Path, dest: Path) -> None:
                 raise SystemExit(f"{work / s}: not a training run, and {dest} has no record of it")
             record["stages"][s] = {**previous["stages"][s], "reused_from_previous": True}
     (dest / "training.json").write_text(json.dumps(record, indent=1) + "\n")
+    write_checksums(dest)  # checksums.json: verified whenever the checkpoint is loaded
     size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
     print(f"wrote {dest} ({size / 1e6:.1f} MB); held out: {', '.join(held_out)}")
 

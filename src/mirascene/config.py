@@ -37,6 +37,28 @@ def check_preset(name: str) -> None:
         raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
 
 
+MAX_SEED = 2**63 - 1
+"""Largest seed accepted anywhere (``--seed``): seeds are integers in ``[0, 2**63 - 1]``."""
+MAX_SAMPLING_STEPS = 1000
+"""Most Euler steps a flow sampler may be asked for (``--steps``; the shipped model uses 25)."""
+
+
+def check_int_range(value: object, low: int, high: int, what: str) -> int:
+    """``value`` when it is an integer (not a bool) in ``[low, high]``, else a one-line
+    ``ValueError`` naming ``what`` (e.g. ``--seed``) and the range."""
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{what} must be an integer in [{low}, {high}], got {value!r}")
+    return value
+
+
+def check_seed(seed: object, what: str = "seed") -> int:
+    """``seed`` when it is an integer in ``[0, MAX_SEED]``, else a ``ValueError`` naming
+    ``what``."""
+    if isinstance(seed, int) and not isinstance(seed, bool) and seed > MAX_SEED:
+        raise ValueError(f"{what} must be an integer in [0, 2**63 - 1], got {seed}")
+    return check_int_range(seed, 0, MAX_SEED, what)
+
+
 @cache
 def field_docs(cls: type) -> dict[str, str]:
     """The docstring of every field of dataclass ``cls`` (the string literal after the field),

@@ -76,7 +76,8 @@ def test_writes_csv_json_and_the_paper_table(data):
     header = [c.strip() for c in table[0].strip("|").split("|")]
     assert header == ["Scene", "Placed", *PAPER_ORDER]
     n = len(objects)
-    assert table[-1].startswith(f"| **Mean (2 scenes)** | {n}/{n} |")
+    first = table[: table.index("")] if "" in table else table  # the occlusion table follows
+    assert first[-1].startswith(f"| **Mean (2 scenes)** | {n}/{n} |")
 
 
 def test_shards_add_up_to_the_whole_run(data):

@@ -132,7 +132,7 @@ def _run_case(monkeypatch, capsys, case_dir, tmp_path, *extra) -> tuple[int, str
     scenes = []
     monkeypatch.setattr(reconstruct_command, "build_predictor", lambda *a: object())
 
-    def fake_reconstruct(args, scene, case, dest, predictor=None):
+    def fake_reconstruct(args, scene, case, dest, predictor=None, segmenter=None):
         scenes.append(scene)
         return {"objects": []}
 

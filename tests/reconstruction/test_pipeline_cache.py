@@ -73,9 +73,11 @@ def test_a_changed_mask_reruns_only_its_object(case, tmp_path):
     assert eroded.sum() < mask.sum()
     Image.fromarray(eroded.astype(np.uint8) * 255).save(path)
     report = _run(case, out)
-    assert _computed(report) == {s: [1] for s in STAGES}
+    every = list(range(_masks(case)))  # physics couples the objects (floor, contacts): all rerun
+    assert _computed(report) == {s: every if s == "physics" else [1] for s in STAGES}
     after = json.loads((out / "poses.json").read_text())
-    same = lambda k: {**after[k], "run_id": None} == {**before[k], "run_id": None}  # a new run
+    fit = lambda e: {k: v for k, v in e.items() if k not in ("run_id", "physics")}
+    same = lambda k: fit(after[k]) == fit(before[k])  # a new run; the fits of the others stay
     assert all(same(k) for k in before if k != "object_001")
     assert after["object_001"]["inliers"] < before["object_001"]["inliers"]
 
@@ -86,7 +88,8 @@ def test_force_align_reruns_align_and_mesh(case, tmp_path):
     poses = (out / "poses.json").read_text()
     report = _run(case, out, "--force", "align")
     every = list(range(_masks(case)))
-    assert _computed(report) == {s: every if s in ("align", "mesh") else [] for s in STAGES}
+    rerun = ("align", "mesh", "physics")
+    assert _computed(report) == {s: every if s in rerun else [] for s in STAGES}
     assert (out / "poses.json").read_text() == poses  # RANSAC is seeded
 
 
@@ -108,7 +111,8 @@ def test_changed_settings_rerun_the_stages_they_reach(case, tmp_path):
     _run(case, out)
     every = list(range(_masks(case)))
     joint = _run(case, out, "--solver", "joint")
-    assert _computed(joint) == {s: every if s in ("align", "mesh") else [] for s in STAGES}
+    rerun = ("align", "mesh", "physics")
+    assert _computed(joint) == {s: every if s in rerun else [] for s in STAGES}
     oracle = _run(case, out, "--solver", "joint", "--oracle-mesh", "occupancy")  # predictor
     assert _computed(oracle) == {s: [] if s == "crop" else every for s in STAGES}
     args = ["reconstruct", str(case), "--out", str(out), "--oracle", "--ccm-resolution", "48"]

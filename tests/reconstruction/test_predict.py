@@ -4,6 +4,7 @@ called on a SampleDataset batch), seeded determinism, fingerprints, checkpoint e
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 
 import numpy as np
 import pytest
@@ -88,7 +89,9 @@ def test_prediction_is_the_sampler_on_the_training_batch(checkpoint, data):
     # the crop's point map comes from the scene's depth (here a plane, not the rendered one)
     pcm = crop_image(scene.depth.pcm, crop.box, "nearest")
     batch["crop_pcm"] = torch.from_numpy(pcm).permute(2, 0, 1)[None]
-    g = torch.Generator().manual_seed(7)
+    # object 0 of run seed 7: the documented SHA-256 seed (predict.object_seed), spelled out
+    seed = hashlib.sha256(b"mirascene/object-seed/v1:7:0").digest()[:8]
+    g = torch.Generator().manual_seed(int.from_bytes(seed, "big"))
     with torch.no_grad():
         out = sample(model, model.encode_conditions(batch), generator=g)
         occ = (vae.decode(out.geometry)[0, 0] > 0).numpy()
@@ -151,9 +154,3 @@ def test_checkpoint_errors(checkpoint, tmp_path):
     (bad / "config.json").write_text("{not json")
     with pytest.raises(ValueError, match=r"config\.json is corrupted"):
         load_checkpoint(bad)
-
-
-def test_baseline_layouts_are_refused():
-    cfg = dataclasses.replace(micro(), layout=dataclasses.replace(micro().layout, kind="raw"))
-    with pytest.raises(ValueError, match="baseline"):
-        ModelPredictor(CoGenModel(cfg), SparseStructureVAE(cfg.vae))

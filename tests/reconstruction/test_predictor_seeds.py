@@ -1,10 +1,12 @@
-"""ModelPredictor across objects and checkpoints: every object gets its own noise, the
+"""ModelPredictor across objects and checkpoints: every object gets its own noise (a seed hashed
+from the run seed and its index, so runs do not share seeds; seeds and steps range-checked), the
 fingerprint follows the checkpoint's weights (not its folder), and a checkpoint whose VAE does
 not fit its model is refused."""
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import shutil
 
 import numpy as np
@@ -13,12 +15,18 @@ import torch
 from test_predict import _perturbed as perturbed
 from test_predict import micro  # the shrunk tiny config and seeded noise of those tests
 
+from mirascene.config import MAX_SAMPLING_STEPS, MAX_SEED
 from mirascene.depth import DepthMap, make_camera
 from mirascene.geometry.crop import crop_object
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
 from mirascene.reconstruction.pipeline import SceneInput
-from mirascene.reconstruction.predict import load_checkpoint, load_predictor
+from mirascene.reconstruction.predict import (
+    SamplingConfig,
+    load_checkpoint,
+    load_predictor,
+    object_seed,
+)
 
 H = W = 48
 
@@ -98,3 +106,39 @@ def test_a_vae_that_does_not_fit_the_model_is_refused(tmp_path):
     write_checkpoint(tmp_path / "fit", 1, 2, cfg)
     model, vae = load_checkpoint(tmp_path / "fit")
     assert vae.config == model.config.vae
+
+
+def test_object_seeds_hash_the_run_seed_and_the_index():
+    # the documented scheme, spelled out: SHA-256 of the ASCII text, first 8 bytes big-endian
+    def reference(seed, k):
+        text = f"mirascene/object-seed/v1:{seed}:{k}".encode("ascii")
+        return int.from_bytes(hashlib.sha256(text).digest()[:8], "big")
+
+    pairs = [(s, k) for s in range(50) for k in range(8)]
+    assert all(object_seed(s, k) == reference(s, k) for s, k in pairs)
+    assert object_seed(0, 1) != object_seed(1, 0)  # seed + k would make these equal
+    assert len({object_seed(s, k) for s, k in pairs}) == len(pairs)  # no overlap between runs
+    assert len({s + k for s, k in pairs}) < len(pairs)  # (as the old seed + k had)
+    assert all(0 <= object_seed(s, k) < 2**64 for s, k in [(0, 0), (MAX_SEED, 10**6)])
+
+
+def test_run_0_object_1_is_not_run_1_object_0(checkpoints):
+    scene, crop = twin_scene()  # two objects with the same crop: only the seeds differ
+    run0 = load_predictor(checkpoints["a"], seed=0, device="cpu")(scene, crop, 1)
+    run1 = load_predictor(checkpoints["a"], seed=1, device="cpu")(scene, crop, 0)
+    assert np.abs(run0.ccm - run1.ccm).max() > 1e-3
+
+
+@pytest.mark.parametrize(
+    "sampling",
+    [{"seed": -1}, {"seed": MAX_SEED + 1}, {"seed": True}, {"seed": 1.5}]
+    + [{"steps": 0}, {"steps": MAX_SAMPLING_STEPS + 1}, {"steps": -3}],
+)
+def test_seeds_and_steps_out_of_range_are_refused(sampling):
+    with pytest.raises(ValueError, match="must be an integer in"):
+        SamplingConfig(**sampling)
+
+
+def test_the_largest_seed_and_step_count_are_accepted():
+    s = SamplingConfig(seed=2**63 - 1, steps=1000)
+    assert (s.seed, s.steps) == (MAX_SEED, MAX_SAMPLING_STEPS) == (2**63 - 1, 1000)

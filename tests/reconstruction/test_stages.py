@@ -32,7 +32,7 @@ def test_digest_sees_dtype_shape_values_and_configs():
 
 def test_force_reruns_a_stage_and_all_after_it():
     assert downstream(()) == frozenset()
-    assert downstream(["align"]) == {"align", "mesh"}
+    assert downstream(["align"]) == {"align", "mesh", "physics"}
     assert downstream(["mesh", "paste"]) == set(STAGES[2:])
     with pytest.raises(ValueError, match="unknown stage"):
         downstream(["assemble"])

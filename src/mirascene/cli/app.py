@@ -5,17 +5,23 @@ the field's docstring (see :func:`mirascene.config.field_docs`).
 
     mira-scene demo            the embedded end-to-end demo (render, reconstruct, evaluate)
     mira-scene align-demo      robust Sim(3) alignment on synthetic correspondences
+    mira-scene correspond      3D-2D correspondence quality (the paper's CUPID comparison)
     mira-scene data objects    object-level training views       (mirascene.cli.data)
     mira-scene data scenes     scene-level views and case folders
     mira-scene data preview    a contact sheet of a data directory
     mira-scene evaluate        the paper's metrics of predicted scenes against case folders
     mira-scene reconstruct     image + masks + depth -> posed scene
     mira-scene train           the VAE, pre-training and fine-tuning (torchrun for several)
+    mira-scene view            an interactive 3D viewer of a reconstruction or a case (viser)
 
 Each command lives in ``mirascene.cli.<name>`` with ``register(subparsers)`` and ``run``.
 Registration is lazy: :func:`main` imports and registers only the command it is given (the
 others are listed with the one-line help of :data:`COMMANDS`), so ``mira-scene --help`` and the
 light commands never import torch.
+
+Global options, before the command: ``-v`` / ``-vv`` (info / debug messages on stderr) and
+``-q`` (errors only, no progress bars); progress bars are drawn only when stderr is a
+terminal (:mod:`mirascene.vis.progress`).
 
 An ``ImportError``, ``RuntimeError``, ``ValueError`` or ``OSError`` escaping a command ends
 with one line on stderr and exit status 1, Ctrl-C with ``mira-scene: interrupted`` and 130;
@@ -39,6 +45,7 @@ from mirascene.cli.arguments import (  # noqa: F401  (public names, kept importa
     positive_int,
     shard_arg,
 )
+from mirascene.vis.progress import configure_logging
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": (
@@ -48,6 +55,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "align-demo": (
         "mirascene.cli.align_demo",
         "robust Sim(3) alignment on synthetic correspondences, every solver",
+    ),
+    "correspond": (
+        "mirascene.cli.correspond",
+        "3D-2D correspondence of reconstructions (Mesh+GT, CCM+GT, CCM+Mesh; CD, FS, 2D-IoU)",
     ),
     "data": (
         "mirascene.cli.data",
@@ -64,6 +75,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": (
         "mirascene.cli.train",
         "train the VAE or the co-generation model (pretrain / finetune)",
+    ),
+    "view": (
+        "mirascene.cli.view",
+        "interactive 3D viewer of a reconstruction folder or a case folder (viser)",
     ),
 }
 """Command name -> (module with ``register`` and ``run``, the one-line help of the listing)."""
@@ -82,6 +97,22 @@ def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentPars
         "Canonical Coordinate Maps (Mira-Scene).",
     )
     parser.add_argument("--version", action="version", version=f"mirascene {__version__}")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        dest="log_verbose",
+        action="count",
+        default=0,
+        help="more messages on stderr (-v: info, -vv: debug); give it before the command",
+    )
+    parser.add_argument(
+        "-q",
+        "--quiet",
+        dest="log_quiet",
+        action="count",
+        default=0,
+        help="errors only, no progress bars; give it before the command",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         if name in full:
@@ -105,6 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         parser = build_parser([name] if name in COMMANDS else [])
         args = parser.parse_args(argv)
+        configure_logging(args.log_verbose - args.log_quiet)
         if args.command is None:
             parser.print_help()
             return 0

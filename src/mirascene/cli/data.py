@@ -13,6 +13,7 @@ from pathlib import Path
 
 from mirascene.cli.arguments import (
     add_config_arguments,
+    check_sampling_arguments,
     config_from_args,
     positive_int,
     shard_arg,
@@ -38,7 +39,9 @@ def register(sub) -> None:
         p.add_argument("--out", required=True, metavar="DIR", help="data directory to write")
         p.add_argument("--count", type=positive_int, required=True, help="views in all shards")
         p.add_argument("--preset", choices=PRESETS, default="paper", help="(default: paper)")
-        p.add_argument("--seed", type=int, default=0, help="generation seed (default: 0)")
+        p.add_argument(
+            "--seed", type=int, default=0, help="generation seed, 0 to 2**63-1 (default: 0)"
+        )
         p.add_argument(
             "--shard",
             type=shard_arg,
@@ -75,6 +78,7 @@ def run_generate(args: argparse.Namespace) -> int:
     from mirascene.assets import AssetLibrary
     from mirascene.data.generate import generate
 
+    check_sampling_arguments(args)  # --seed in [0, 2**63 - 1] before anything is written
     cfg = config_from_args(data_preset(args.preset), args)
     library = AssetLibrary(
         sources=tuple(args.sources),

@@ -1,6 +1,6 @@
 """``mira-scene demo``: the embedded end-to-end demo.
 
-    mira-scene demo [--out DIR] [--seed N] [--checkpoint DIR] [--no-oracle]
+    mira-scene demo [--out DIR] [--seed N] [--steps N] [--checkpoint DIR] [--no-oracle]
 
 Renders a seeded scene from asset families the checkpoint never saw, reconstructs it with the
 model (and in oracle mode), evaluates both with the paper's protocol and prints the metrics and
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from mirascene.cli.arguments import positive_int
+from mirascene.cli.arguments import check_sampling_arguments, positive_int
 
 ROWS = {
     "model": "model ({checkpoint})",
@@ -29,7 +29,12 @@ def register(sub) -> None:
         "paper's metrics and print them with the paths of the files.",
     )
     p.add_argument("--out", default="mira-scene-demo", metavar="DIR", help="(default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="scene and sampling seed (default: 0)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="scene and sampling seed, 0 to 2**63-1 (default: 0)"
+    )
+    p.add_argument(
+        "--steps", type=int, help="sampling steps, 1 to 1000 (default: the checkpoint's)"
+    )
     p.add_argument(
         "--checkpoint", metavar="DIR", help="a ccm checkpoint (default: the shipped one)"
     )
@@ -42,6 +47,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_sampling_arguments(args)  # before any import or file: nothing is written
     from mirascene.cli.evaluate import COLUMNS, LABELS, format_metric
     from mirascene.demos.scene import run_demo
     from mirascene.evaluate.protocol import EvaluationConfig
@@ -52,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         seed=args.seed,
         checkpoint=args.checkpoint,
+        steps=args.steps,
         oracle=not args.no_oracle,
         evaluation=evaluation,
         device=args.device,

@@ -7,7 +7,12 @@ one folder per case with the same name holding ``scene.glb`` (``--pred-file``), 
 ``mira-scene reconstruct`` writes it, with its ``poses.json``. Every ground-truth object is
 scored: an object the prediction lacks (failed, not in ``scene.glb``, or marked failed in
 ``poses.json``) gets the worst-case values (docs/metrics.md) and the tables say how many were
-placed; only an unreadable or missing prediction is an error row, and so is a prediction folder
+placed. Objects are paired by id, or (``--match``; by default where
+``PRED/masks/masks.json`` says a segmenter made the masks, ``reconstruct --masks auto|sam``) by
+a Hungarian matching of the predicted masks to ``CASE/input/mask_NNN.png`` on 2D IoU (at least
+``--match-iou``, 0.5): an unmatched GT object is scored as failed (status ``unmatched``), an
+unmatched prediction is counted as a false positive (:mod:`mirascene.evaluate.matching`). Only
+an unreadable or missing prediction is an error row, and so is a prediction folder
 whose files disagree with the run id its ``poses.json`` records (a file left by another run, a
 changed or missing file: :func:`mirascene.formats.manifest.check_folder`). Each scene's result is
 written to ``OUT/scenes/<case>.json`` as soon as it is done, with the prediction it scored (the
@@ -96,7 +101,30 @@ def register(sub) -> None:
         action="store_true",
         help="3D-IoU of the posed boxes, without scene normalisation and ICP (the release's)",
     )
+    p.add_argument(
+        "--renormalize",
+        type=int,
+        default=3,
+        metavar="N",
+        help="3D-IoU: rounds at most of normalising the aligned prediction again by its box and "
+        "aligning once more (0: the paper's single pass; default: 3)",
+    )
     p.add_argument("--no-2d-iou", action="store_true", help="skip the silhouette renders")
+    p.add_argument(
+        "--match",
+        choices=("auto", "id", "masks"),
+        default="auto",
+        help="pair objects by id, or by a Hungarian matching of 2D masks (PRED/masks/ with "
+        "CASE/input/); auto: by masks where PRED/masks/masks.json says they were segmented "
+        "(--masks auto|sam), else by id (default: auto)",
+    )
+    p.add_argument(
+        "--match-iou",
+        type=positive_float,
+        default=0.5,
+        help="least mask IoU of a match; unmatched GT objects fail, unmatched predictions are "
+        "false positives (default: 0.5)",
+    )
     p.add_argument(
         "--collect", action="store_true", help="only rebuild the tables from OUT/scenes/*.json"
     )
@@ -118,7 +146,10 @@ def run(args: argparse.Namespace) -> int:
         frame=args.frame,
         object_alignment=not args.no_object_alignment,
         layout_alignment=not args.no_layout_alignment,
+        renormalize=args.renormalize,
         silhouettes=not args.no_2d_iou,
+        matching=args.match,
+        match_iou=args.match_iou,
         seed=args.seed,
     )
     cases = find_cases(args.gt)
@@ -142,7 +173,9 @@ def run(args: argparse.Namespace) -> int:
     _write_tables(out, results, summary, settings, config.fscore_threshold)
     print(
         f"wrote {out / 'metrics.md'}: {summary.scenes} scenes evaluated "
-        f"({summary.placed}/{summary.objects} objects placed), {summary.errors} errors, "
+        f"({summary.placed}/{summary.objects} objects placed"
+        + (f", {summary.false_positives} false positives" if summary.false_positives else "")
+        + f"), {summary.errors} errors, "
         f"{len(cases) - len(results)} of {len(cases)} cases not yet evaluated"
     )
     judged = results if args.collect else judged
@@ -203,15 +236,17 @@ def _collect(out: Path, expected: list[dict], settings: dict):
 
 
 def _write_tables(out: Path, results, summary, settings: dict, tau: float) -> None:
+    from mirascene.evaluate.occlusion import summarize_by_occlusion
     from mirascene.formats.atomic import write_text_atomic
 
     objects = io.StringIO()
     w = csv.writer(objects, lineterminator="\n")
-    w.writerow(["scene", "index", "name", "placed", *COLUMNS, "alignment", "status"])
+    w.writerow(["scene", "index", "name", "placed", *COLUMNS, "alignment", "status", "occlusion"])
     for r in results:
         for o in r.objects:
             values = [_num(getattr(o, c)) for c in COLUMNS]
-            w.writerow([r.name, o.index, o.name, int(o.placed), *values, o.alignment, o.status])
+            row = [r.name, o.index, o.name, int(o.placed), *values, o.alignment, o.status]
+            w.writerow([*row, _num(o.occlusion)])
     scenes = io.StringIO()
     w = csv.writer(scenes, lineterminator="\n")
     w.writerow(["scene", "objects", "placed", *COLUMNS, "frame", "seconds", "error"])
@@ -226,10 +261,36 @@ def _write_tables(out: Path, results, summary, settings: dict, tau: float) -> No
         "columns": list(COLUMNS),
         "higher_is_better": ["fscore", "iou_3d", "iou_2d"],
         "summary": asdict(summary),
+        "occlusion": [asdict(b) for b in summarize_by_occlusion(results, COLUMNS)],
         "scenes": [r.to_dict() for r in results],
     }
     write_text_atomic(out / "metrics.json", json.dumps(_jsonable(doc), indent=1))
-    write_text_atomic(out / "metrics.md", markdown_table(results, summary, tau))
+    md = markdown_table(results, summary, tau) + occlusion_table(results, tau)
+    write_text_atomic(out / "metrics.md", md)
+
+
+def occlusion_table(results, tau: float = 0.1) -> str:
+    """The metrics by the paper's occlusion buckets of the GT objects (``< 0.2``, ``0.2-0.6``,
+    ``> 0.6``; object-equal means, :mod:`mirascene.evaluate.occlusion`), as a Markdown section;
+    empty when no case has ``gt/occlusion.json``."""
+    from mirascene.evaluate.occlusion import summarize_by_occlusion
+
+    buckets = summarize_by_occlusion(results, COLUMNS)
+    if not buckets:
+        return ""
+    labels = [LABELS[c].format(tau=f"{tau:g}") for c in COLUMNS]
+    lines = [
+        "",
+        "By occlusion of the ground-truth objects (1 - visible / amodal pixels; every object "
+        "weighs the same):",
+        "",
+        "| Occlusion | Placed | " + " | ".join(labels) + " |",
+        "| --- | ---: | " + " | ".join("---:" for _ in COLUMNS) + " |",
+    ]
+    for b in buckets:
+        cells = " | ".join(format_metric(c, b.means[c]) for c in COLUMNS)
+        lines.append(f"| {b.bucket} | {b.placed}/{b.objects} | {cells} |")
+    return "\n".join(lines) + "\n"
 
 
 def markdown_table(results, summary, tau: float = 0.1) -> str:
@@ -249,6 +310,12 @@ def markdown_table(results, summary, tau: float = 0.1) -> str:
     cells = " | ".join(f"**{format_metric(c, summary.means[c])}**" for c in COLUMNS)
     placed = f"{summary.placed}/{summary.objects}"
     lines.append(f"| **Mean ({summary.scenes} scenes)** | {placed} | {cells} |")
+    if summary.false_positives:
+        lines += [
+            "",
+            f"False positives (predicted objects matched to no ground-truth object, "
+            f"not scored): {summary.false_positives}.",
+        ]
     errors = [r for r in results if r.error is not None]
     if errors:
         lines += ["", f"Not evaluated ({len(errors)}):", ""]

@@ -1,9 +1,15 @@
 """``mira-scene reconstruct``: image + masks + depth in, a posed compositional scene out.
 
-    mira-scene reconstruct CASE_DIR --out DIR [--oracle] [--solver independent|joint]
+    mira-scene reconstruct CASE_DIR --out DIR [--oracle] [--solver umeyama|ransac|irls|joint]
     mira-scene reconstruct CASES_DIR --out DIR [--oracle] [--shard i/n]     (one folder per case)
     mira-scene reconstruct --image IMG --masks M0.png M1.png ... --depth D.npy --fov 60 --out DIR
     mira-scene reconstruct --image IMG --masks ... --depth-model moge --depth-weights W --out DIR
+    mira-scene reconstruct --image IMG --depth D.npy --fov 60 --masks auto --out DIR
+    mira-scene reconstruct CASE_DIR --masks sam --sam-weights SAM_DIR --out DIR
+
+``--masks`` takes mask files, a folder of ``mask_NNN.png``, ``auto`` (segmented from the depth,
+no weights) or ``sam`` (SAM from a local folder); with ``auto`` / ``sam`` the ``segment`` stage
+runs first and writes ``OUT/masks/`` (:mod:`mirascene.cli.mask_options`).
 
 The CCM and the occupancy come from a trained model, ``--checkpoint DIR`` (default: the shipped
 checkpoint, see :mod:`mirascene.reconstruction.predict`); ``--oracle`` reads them off a case's
@@ -31,10 +37,28 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from mirascene.cli.arguments import positive_float, positive_int, shard_arg
+import numpy as np
+
+from mirascene.cli.arguments import (
+    check_sampling_arguments,
+    positive_float,
+    positive_int,
+    shard_arg,
+)
+from mirascene.cli.mask_options import (
+    add_mask_arguments,
+    build_segmenter,
+    check_mask_arguments,
+    mask_paths,
+    masks_mode,
+    segment_into,
+    stage_force,
+)
 from mirascene.config import Shard
+from mirascene.reconstruction.pipeline import SOLVERS
 from mirascene.reconstruction.stages import STAGES
 
 
@@ -47,7 +71,7 @@ def register(sub) -> None:
     p.add_argument("case", nargs="?", metavar="CASE_DIR", help="a case folder, or a folder of them")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--image", metavar="IMG", help="input image (instead of a case folder)")
-    p.add_argument("--masks", nargs="+", metavar="MASK", help="one binary PNG per object")
+    add_mask_arguments(p)  # --masks FILES|DIR|auto|sam, --sam-weights (cli/mask_options.py)
     p.add_argument("--depth", metavar="FILE", help="depth map (.npy, or 16-bit .png)")
     p.add_argument(
         "--depth-scale",
@@ -64,9 +88,20 @@ def register(sub) -> None:
     p.add_argument("--intrinsics", metavar="FILE", help="3 x 3 intrinsics (.npy or text)")
     p.add_argument("--oracle", action="store_true", help="ground-truth CCM and occupancy")
     p.add_argument("--checkpoint", metavar="DIR", help="a trained model (default: the shipped one)")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed of the model (default: 0)")
-    p.add_argument("--steps", type=positive_int, help="sampling steps (default: the checkpoint's)")
-    p.add_argument("--solver", choices=("independent", "joint"), default="independent")
+    p.add_argument(
+        "--seed", type=int, default=0, help="sampling seed of the model, 0 to 2**63-1 (default: 0)"
+    )
+    p.add_argument(
+        "--steps", type=int, help="sampling steps, 1 to 1000 (default: the checkpoint's)"
+    )
+    p.add_argument(
+        "--solver",
+        choices=SOLVERS,
+        default="ransac",
+        help="pose solver of the CCM pairs: per-object umeyama, ransac (the paper's) or irls, or "
+        "joint (shared up, on RANSAC fits); a baseline checkpoint's decoded pose is used as is "
+        "(default: ransac)",
+    )
     p.add_argument(
         "--ccm-resolution",
         type=positive_int,
@@ -82,10 +117,10 @@ def register(sub) -> None:
     p.add_argument(
         "--force",
         nargs="+",
-        choices=STAGES,
+        choices=("segment", *STAGES),
         default=(),
         metavar="STAGE",
-        help=f"recompute these stages and all after them ({', '.join(STAGES)})",
+        help=f"recompute these stages and all after them (segment, {', '.join(STAGES)})",
     )
     p.add_argument("--shard", type=shard_arg, default=Shard(), metavar="i/n")
     p.set_defaults(run=run)
@@ -94,9 +129,11 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     _check_arguments(args)
     out = Path(args.out)
+    segmenter = build_segmenter(args)  # --masks auto|sam (None: mask files)
     if args.image:
         scene = read_inputs(args)
-        _summarise(Path(args.image).name, out, reconstruct(args, scene, None, out))
+        report = reconstruct(args, scene, None, out, segmenter=segmenter)
+        _summarise(Path(args.image).name, out, report)
         return 0
     from mirascene.depth import load_case_depth
     from mirascene.formats.cases import find_cases, read_case
@@ -110,16 +147,21 @@ def run(args: argparse.Namespace) -> int:
     for j in args.shard.items(len(cases)):
         case_dir = cases[j]
         dest = out if len(cases) == 1 else out / case_dir.name
-        case = read_case(case_dir, gt=args.oracle)  # ground truth only for --oracle
-        scene = SceneInput(case.image, case.masks, load_case_depth(case_dir))
-        _summarise(case_dir.name, dest, reconstruct(args, scene, case, dest, model))
+        if segmenter is not None:  # the case's image and depth; its masks are not read
+            case, scene = None, _unmasked(case_dir / "input" / "scene.png", case_dir)
+        else:
+            case = read_case(case_dir, gt=args.oracle)  # ground truth only for --oracle
+            scene = SceneInput(case.image, case.masks, load_case_depth(case_dir))
+        report = reconstruct(args, scene, case, dest, model, segmenter)
+        _summarise(case_dir.name, dest, report)
     return 0
 
 
-def reconstruct(args, scene, case, dest: Path, predictor=None) -> dict:
+def reconstruct(args, scene, case, dest: Path, predictor=None, segmenter=None) -> dict:
     """Reconstruct ``scene`` into ``dest`` (stage cache ``dest/stages``) as one set: in a fresh
     folder beside it that replaces it at the end (:mod:`mirascene.formats.transaction`), so that a
-    failed or interrupted run leaves ``dest`` as it was, cache included; returns the report."""
+    failed or interrupted run leaves ``dest`` as it was, cache included; returns the report.
+    With a ``segmenter`` the masks of ``scene`` are segmented first (``dest/masks``)."""
     from mirascene.formats.transaction import replacing
     from mirascene.reconstruction.outputs import write_outputs
     from mirascene.reconstruction.pipeline import ReconstructionConfig, Reconstructor
@@ -129,7 +171,13 @@ def reconstruct(args, scene, case, dest: Path, predictor=None) -> dict:
     r = args.ccm_resolution or getattr(predictor, "ccm_resolution", 296)
     config = ReconstructionConfig(ccm_resolution=r, solver=args.solver)
     with replacing(dest) as tmp:
-        rec = Reconstructor(predictor, config, cache_dir=tmp / "stages", force=args.force)(scene)
+        if segmenter is not None:
+            scene, seg = segment_into(args, segmenter, scene, tmp)
+        force = stage_force(args)
+        rec = Reconstructor(predictor, config, cache_dir=tmp / "stages", force=force)(scene)
+        if segmenter is not None:  # the segment stage in report.json, before crop
+            rec = replace(rec, stages={"segment": seg.report(), **rec.stages})
+            rec = replace(rec, timings={"segment": seg.seconds, **rec.timings})
         return write_outputs(tmp, scene, rec)
 
 
@@ -159,7 +207,10 @@ def read_inputs(args: argparse.Namespace):
     from mirascene.reconstruction.pipeline import SceneInput
 
     image = read_image(args.image)
-    masks = read_masks(args.masks, image.shape[:2])
+    if masks_mode(args) in ("auto", "sam"):  # segmented later, inside the output transaction
+        masks = np.zeros((0, *image.shape[:2]), bool)
+    else:
+        masks = read_masks(mask_paths(args), image.shape[:2])
     if args.depth_model:
         from mirascene.depth.monocular import estimate_depth
 
@@ -183,7 +234,19 @@ def read_inputs(args: argparse.Namespace):
     return SceneInput(image, masks, depth)
 
 
+def _unmasked(image_path: Path, case_dir: Path):
+    """A case's image and depth as a ``SceneInput`` without masks (to be segmented)."""
+    from mirascene.depth import load_case_depth
+    from mirascene.formats.images import read_image
+    from mirascene.reconstruction.pipeline import SceneInput
+
+    image = read_image(image_path)
+    return SceneInput(image, np.zeros((0, *image.shape[:2]), bool), load_case_depth(case_dir))
+
+
 def _check_arguments(args: argparse.Namespace) -> None:
+    check_sampling_arguments(args)
+    check_mask_arguments(args)
     if args.depth_weights and not args.depth_model:
         raise ValueError("--depth-weights goes with --depth-model")
     if args.depth_model and not args.depth_weights:
@@ -196,6 +259,10 @@ def _check_arguments(args: argparse.Namespace) -> None:
         if args.depth or args.depth_model:
             raise ValueError("a case folder brings its own depth; --depth goes with --image")
         return
+    if args.case and masks_mode(args) in ("auto", "sam") and not args.image:
+        if args.depth or args.depth_model:
+            raise ValueError("a case folder brings its own depth; --depth goes with --image")
+        return  # a case folder segmented: its image and depth
     if args.case:
         raise ValueError("give a case folder or --image and --masks, not both")
     if not (args.image and args.masks):
@@ -205,6 +272,10 @@ def _check_arguments(args: argparse.Namespace) -> None:
 
 
 def _summarise(name: str, dest: Path, report: dict) -> None:
+    seg = report.get("stages", {}).get("segment")
+    if seg is not None:
+        how = "loaded" if seg["cached"] else f"{seg['seconds']:.2f} s"
+        print(f"{name}: segment ({seg['method']}): {seg['masks']} masks ({how}) -> {dest}/masks")
     bad = [o for o in report["objects"] if o["status"] != "ok"]
     for o in bad:
         print(f"{name}: object {o['index']:03d} {o['status']}: {o['message']}", file=sys.stderr)

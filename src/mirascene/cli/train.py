@@ -18,6 +18,14 @@ Under torchrun (DistributedDataParallel, gloo on CPU, NCCL on CUDA)::
 
 Every TrainConfig field is an option (``--steps``, ``--batch-size``, ``--lr`` ...) overriding
 the preset; with ``--resume`` they override the run's saved config instead.
+
+The paper's ablations are model-config switches, written into the run's ``config.json`` (and so
+into every checkpoint made from it): ``--layout ccm|raw|coord_cube`` (a TrainConfig field, it
+picks the model's layout stream), ``--no-joint-attention`` (each stream attends only to itself),
+``--no-shared-pe`` (layout tokens on their own grid), ``--position-embedding sincos|rope`` and
+``--no-ccm-point-map`` (the CCM stream without the crop's point map; ``tiny`` has it). A run
+started with ``--init`` takes these from the init run unless given; a resumed run keeps its own
+and refuses a switch that differs.
 """
 
 from __future__ import annotations
@@ -55,7 +63,50 @@ def register(sub) -> None:
     p.add_argument("--device", choices=("cpu", "cuda"), help="(default: cuda when available)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_config_arguments(p, TrainConfig, "training settings (override the preset)")
+    _add_ablation_arguments(p)
     p.set_defaults(run=run)
+
+
+ABLATIONS = {
+    "joint_attention": "transformer",
+    "shared_pe": "transformer",
+    "position_embedding": "transformer",
+    "ccm_point_map": "layout",
+}
+"""The model-config fields the paper ablates that ``mira-scene train`` sets (field -> part of
+:class:`mirascene.model.config.ModelConfig`); ``--layout`` is a TrainConfig field."""
+
+
+def _add_ablation_arguments(parser: argparse.ArgumentParser) -> None:
+    from mirascene.config import field_docs
+    from mirascene.model.config import LayoutConfig, TransformerConfig
+
+    group = parser.add_argument_group("model ablations (written into the run's config.json)")
+    docs = field_docs(TransformerConfig) | field_docs(LayoutConfig)
+    for name in ABLATIONS:
+        flag, text = "--" + name.replace("_", "-"), docs[name].replace("%", "%%")
+        if name == "position_embedding":
+            group.add_argument(flag, choices=("sincos", "rope"), help=f"{text} (default: preset)")
+        else:
+            action = argparse.BooleanOptionalAction
+            group.add_argument(flag, action=action, help=f"{text} (default: preset)")
+
+
+def with_ablations(model_config, args: argparse.Namespace, base=None):
+    """``model_config`` with the ablation switches of ``args`` set (those not given come from
+    ``base``, e.g. the ``--init`` run's config, else stay as they are)."""
+    parts = {"transformer": {}, "layout": {}}
+    for name, part in ABLATIONS.items():
+        value = getattr(args, name, None)
+        if value is None and base is not None:
+            value = getattr(getattr(base, part), name)
+        if value is not None:
+            parts[part][name] = value
+    return dataclasses.replace(
+        model_config,
+        transformer=dataclasses.replace(model_config.transformer, **parts["transformer"]),
+        layout=dataclasses.replace(model_config.layout, **parts["layout"]),
+    )
 
 
 def _configs(args: argparse.Namespace):
@@ -67,7 +118,11 @@ def _configs(args: argparse.Namespace):
     if not args.resume:
         base = train_preset(args.preset, args.stage or "pretrain", args.layout or "ccm")
         train_config = config_from_args(base, args)
-        return train_config, preset(args.preset, train_config.layout)
+        model_config = preset(args.preset, train_config.layout)
+        init = None
+        if args.init and train_config.stage != "vae":
+            init = ckpt.model_config_of(args.init, ModelConfig)
+        return train_config, with_ablations(model_config, args, init)
     body = ckpt.read_run_config(args.out, train=True)
     train_config = config_from_args(config_from_dict(TrainConfig, body["train"]), args)
     if body["config_class"] == VAEConfig.__name__:
@@ -75,6 +130,12 @@ def _configs(args: argparse.Namespace):
         model_config = dataclasses.replace(preset(args.preset, train_config.layout), vae=vae)
     else:
         model_config = config_from_dict(ModelConfig, body["config"])
+    if with_ablations(model_config, args) != model_config:
+        given = [n for n in ABLATIONS if getattr(args, n, None) is not None]
+        raise ValueError(
+            f"--resume: {args.out} keeps its model config; drop "
+            + ", ".join("--" + n.replace("_", "-") for n in given)
+        )
     return train_config, model_config
 
 

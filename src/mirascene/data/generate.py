@@ -29,6 +29,7 @@ from mirascene.data.views import (
     image_uint8,
     object_samples,
     object_view,
+    occlusion_rates,
     scene_view,
     zero_filled_pcm,
 )
@@ -100,7 +101,8 @@ def make_view(kind: Kind, j: int, library: AssetLibrary, cfg: DataConfig, seed: 
 
 def view_case(view: View) -> CaseData:
     """A scene view as a benchmark case folder (docs/conventions.md layout), ground truth
-    included."""
+    included: the meshes, poses and camera, and each object's occlusion ``1 - visible /
+    amodal`` pixels (``gt/occlusion.json``)."""
     res = view.result
     valid = res.depth > 0
     c2w = np.linalg.inv(view.world_to_camera.matrix)
@@ -117,6 +119,7 @@ def view_case(view: View) -> CaseData:
         camera=view.camera,
         objects=objects,
         c2w=c2w,
+        occlusion=tuple(occlusion_rates(res.masks, res.amodal)),
     )
 
 

@@ -94,8 +94,12 @@ def write_sample(root: str | os.PathLike, sample_id: str, sample: ObjectSample) 
 
 
 def load_sample(root: str | os.PathLike, entry: dict) -> ObjectSample:
-    """Read one sample back; a missing or corrupt file raises ``ValueError`` naming it."""
-    path = Path(root) / str(entry.get("file", "?"))
+    """Read one sample back; a missing or corrupt file, or an entry naming a file outside
+    ``root``, raises ``ValueError`` naming it."""
+    problem = entry_file_problem(root, entry.get("file"))
+    if problem:
+        raise ValueError(f"{Path(root)}: index entry {entry.get('id')!r} {problem}")
+    path = Path(root) / str(entry["file"])
     try:
         with np.load(path, allow_pickle=False) as z:
             a = {k: z[k] for k in z.files}
@@ -178,11 +182,27 @@ def read_index(root: str | os.PathLike, partial: bool = False) -> list[dict]:
                 entry["id"], entry["file"]
             except (json.JSONDecodeError, KeyError, TypeError) as err:
                 raise ValueError(f"{f}:{n}: corrupt index line ({err!r})") from err
+            problem = entry_file_problem(root, entry["file"])
+            if problem:
+                raise ValueError(f"{f}:{n}: index entry {entry['id']!r} {problem}")
             entries.append(entry)
     ids = [e["id"] for e in entries]
     if len(set(ids)) != len(ids):
         raise ValueError(f"{Path(root) / 'index'}: duplicate sample ids across index files")
     return sorted(entries, key=lambda e: e["id"])
+
+
+def entry_file_problem(root: str | os.PathLike, rel: object) -> str | None:
+    """Why an index entry's ``file`` is not a file of the data directory ``root`` (None: it
+    is): not a string, absolute, with ``..``, or reaching outside ``root`` through a link."""
+    if not isinstance(rel, str) or not rel:
+        return f"has file {rel!r}, not a path"
+    if Path(rel).is_absolute() or "\\" in rel or ".." in Path(rel).parts:
+        return f"names {rel!r}, outside its data directory (paths are relative, without '..')"
+    base = Path(root).resolve()
+    if not (base / rel).resolve().is_relative_to(base):
+        return f"names {rel!r}, which leads outside its data directory {base}"
+    return None
 
 
 def _shard_of(path: Path) -> tuple[int, int]:
@@ -196,6 +216,7 @@ def _shard_of(path: Path) -> tuple[int, int]:
 
 __all__ = [
     "FORMAT",
+    "entry_file_problem",
     "load_sample",
     "npz_bytes",
     "read_index",

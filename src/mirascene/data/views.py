@@ -143,6 +143,14 @@ def object_samples(view: View, cfg: DataConfig, occupancy: Occupancy) -> list[Ob
     return out
 
 
+def occlusion_rates(visible: np.ndarray, amodal: np.ndarray) -> np.ndarray:
+    """``(K,)`` occlusion ``o_k = 1 - |V_k| / |A_k|`` of visible masks ``V (K, H, W)`` and
+    amodal masks ``A (K, H, W)`` (pixel counts inside the image); 0 where ``A_k`` is empty."""
+    v = np.asarray(visible, bool).reshape(len(visible), -1).sum(1)
+    a = np.asarray(amodal, bool).reshape(len(amodal), -1).sum(1)
+    return np.where(a > 0, 1.0 - v / np.maximum(a, 1), 0.0)
+
+
 def image_uint8(res: RenderResult) -> np.ndarray:
     """``(H, W, 3)`` uint8 of a render's RGB (rounded)."""
     return np.clip(np.rint(res.rgb * 255.0), 0, 255).astype(np.uint8)
@@ -163,6 +171,7 @@ __all__ = [
     "image_uint8",
     "object_samples",
     "object_view",
+    "occlusion_rates",
     "scene_view",
     "zero_filled_pcm",
 ]

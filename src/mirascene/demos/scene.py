@@ -91,6 +91,7 @@ def run_demo(
     *,
     seed: int = 0,
     checkpoint: str | os.PathLike | None = None,
+    steps: int | None = None,
     oracle: bool = True,
     evaluation: EvaluationConfig | None = None,
     device: str = "cpu",
@@ -101,13 +102,14 @@ def run_demo(
     reconstructions (each with ``scene.glb``, ``overlay.png``, ``novel.png``, ...).
     """
     t0, out = time.perf_counter(), Path(out)
+    sampling = SamplingConfig(steps=steps, seed=seed)  # checks both before anything is written
     families = held_out_families(checkpoint)
     case_dir = render_demo_case(out / f"data-seed{seed}", seed, families)
     case = read_case(case_dir)
     depth = load_case_depth(case_dir)
     scene = SceneInput(case.image, case.masks, depth)
 
-    model = ModelPredictor.from_checkpoint(checkpoint, SamplingConfig(seed=seed), device)
+    model = ModelPredictor.from_checkpoint(checkpoint, sampling, device)
     predictors = {"model": model}
     if oracle:
         predictors["oracle"] = OraclePredictor(

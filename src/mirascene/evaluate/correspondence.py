@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -25,7 +26,17 @@ from mirascene.evaluate.metrics import (
 from mirascene.evaluate.pairing import object_ids, pair_objects, posed_vertices
 from mirascene.geometry.types import PinholeCamera
 
-__all__ = ["CorrespondenceResult", "evaluate_correspondence"]
+__all__ = [
+    "SETTINGS",
+    "CaseCorrespondence",
+    "CorrespondenceResult",
+    "CorrespondenceSummary",
+    "ReconstructionCCMs",
+    "correspond_case",
+    "evaluate_correspondence",
+    "read_reconstruction_ccms",
+    "summarize_correspondence",
+]
 
 
 @dataclass(frozen=True)
@@ -110,4 +121,136 @@ def evaluate_correspondence(
             ccm_mesh = correspondence_score(c, mesh_pts, thresholds)
         mesh_gt = correspondence_score(mesh_pts, gt_pts, thresholds)
         out.append(CorrespondenceResult(i, float(mask_iou(mp, mg)), mesh_gt, ccm_gt, ccm_mesh))
+    return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class ReconstructionCCMs:
+    """The full-image CCMs of a reconstruction folder (:func:`read_reconstruction_ccms`)."""
+
+    ccm: np.ndarray
+    """``(K, H, W, 3)`` canonical coordinates (``OUT/ccm/NNN.npy``)."""
+    valid: np.ndarray
+    """``(K, H, W)`` bool: a finite, non-zero CCM value at a pixel with depth (``pcm.npy`` not
+    0); the pipeline writes 0 where an object has no CCM."""
+    ids: tuple[int, ...]
+    """The object id of each row (the file numbers ``NNN``)."""
+
+
+def read_reconstruction_ccms(folder: str | Path) -> ReconstructionCCMs:
+    """``FOLDER/ccm/NNN.npy`` and ``FOLDER/pcm.npy`` of a ``mira-scene reconstruct`` folder.
+
+    Raises:
+        ValueError: naming the file, when ``pcm.npy`` is missing or unreadable, a CCM file is
+            unreadable, or a shape is not ``(H, W, 3)`` like the point map.
+    """
+    folder = Path(folder)
+    pcm = _read_array(folder / "pcm.npy", None)
+    depth = np.isfinite(pcm).all(-1) & (pcm != 0).any(-1)
+    files = sorted((folder / "ccm").glob("[0-9][0-9][0-9]*.npy"))
+    ids = tuple(int(f.stem) for f in files if f.stem.isdigit())
+    rows = [_read_array(folder / "ccm" / f"{i:03d}.npy", pcm.shape) for i in ids]
+    ccm = np.stack(rows) if rows else np.zeros((0, *pcm.shape), np.float32)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(ccm).all(-1) & (ccm != 0).any(-1) & depth
+    return ReconstructionCCMs(np.nan_to_num(ccm), valid, ids)
+
+
+def _read_array(path: Path, shape) -> np.ndarray:
+    try:
+        a = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{path}: unreadable ({err})") from None
+    if a.ndim != 3 or a.shape[2] != 3 or (shape is not None and a.shape != tuple(shape)):
+        want = "(H, W, 3)" if shape is None else str(tuple(shape))
+        raise ValueError(f"{path}: shape {a.shape}, expected {want}")
+    return np.asarray(a, np.float64)
+
+
+@dataclass(frozen=True)
+class CaseCorrespondence:
+    """The 3D-2D correspondence of one case's objects, or the error that stopped it."""
+
+    name: str
+    objects: tuple[CorrespondenceResult, ...] = ()
+    error: str | None = None
+
+
+def correspond_case(
+    case_dir: str | Path, pred_dir: str | Path, thresholds: tuple[float, ...] = (0.01, 0.05)
+) -> CaseCorrespondence:
+    """:func:`evaluate_correspondence` of the reconstruction folder ``pred_dir`` (``scene.glb``
+    and ``poses.json``: the placed objects; ``ccm/NNN.npy`` and ``pcm.npy``: the CCMs, see
+    :func:`read_reconstruction_ccms`) against the case folder ``case_dir`` (its GT meshes and
+    poses, rendered through its camera). An unreadable input, or a folder whose files are not
+    one run's (:func:`mirascene.formats.manifest.check_folder`), becomes the ``error``."""
+    from mirascene.evaluate.pairing import read_prediction
+    from mirascene.formats.cases import read_case
+    from mirascene.formats.manifest import check_folder
+
+    case_dir, pred_dir = Path(case_dir), Path(pred_dir)
+    try:
+        check_folder(pred_dir)
+        case = read_case(case_dir, strict_gt=False)
+        if case.objects is None or case.camera is None:
+            raise ValueError(f"{case_dir / 'gt'}: no ground truth (scene_camera.glb, camera.json)")
+        pred = read_prediction(pred_dir / "scene.glb", case.objects)
+        ccms = read_reconstruction_ccms(pred_dir)
+        if ccms.ccm.shape[1:3] != (case.height, case.width):
+            raise ValueError(f"{pred_dir / 'pcm.npy'}: not of the case's image size")
+        results = evaluate_correspondence(
+            pred.objects, case.objects, case.camera, ccms.ccm, ccms.valid, thresholds, ccms.ids
+        )
+        return CaseCorrespondence(case_dir.name, results)
+    except ValueError as err:
+        return CaseCorrespondence(case_dir.name, error=str(err))
+
+
+SETTINGS = ("mesh_gt", "ccm_gt", "ccm_mesh")
+"""The paper's three settings (Table 3): Mesh+GT, CCM+GT, CCM+Mesh."""
+
+
+@dataclass(frozen=True)
+class CorrespondenceSummary:
+    """Object-equal means of one setting over a set of cases (:func:`summarize_correspondence`)."""
+
+    setting: str
+    """One of :data:`SETTINGS`."""
+    objects: int
+    """Objects scored. Mesh+GT: every GT object (one the prediction lacks at F-scores and
+    2D-IoU 0); CCM+GT and CCM+Mesh: the placed objects with at least one valid CCM pixel (a
+    baseline has none)."""
+    cd: float
+    """Mean L1 Chamfer distance over the scored objects that have points (NaN if none)."""
+    f_scores: tuple[float, ...]
+    """Mean F-score at each threshold over the scored objects."""
+    iou_2d: float
+    """Mesh+GT only: mean 2D IoU of the visible masks (NaN for the CCM settings)."""
+
+
+def summarize_correspondence(
+    cases: Sequence[CaseCorrespondence], thresholds: tuple[float, ...] = (0.01, 0.05)
+) -> tuple[CorrespondenceSummary, ...]:
+    """One :class:`CorrespondenceSummary` per setting over the objects of the cases without
+    error."""
+    objects = [o for c in cases if c.error is None for o in c.objects]
+    out = []
+    for setting in SETTINGS:
+        if setting == "mesh_gt":
+            scored = [(o.mesh_gt, o.iou_2d) for o in objects]
+        else:
+            scored = [
+                (getattr(o, setting), np.nan)
+                for o in objects
+                if getattr(o, setting) is not None and getattr(o, setting).points > 0
+            ]
+        cds = np.array([s.chamfer for s, _ in scored], dtype=np.float64)
+        cds = cds[np.isfinite(cds)]
+        fs = tuple(
+            float(np.mean([s.f_at(t) for s, _ in scored])) if scored else float("nan")
+            for t in thresholds
+        )
+        iou = float(np.mean([i for _, i in scored])) if scored else float("nan")
+        cd = float(cds.mean()) if len(cds) else float("nan")
+        out.append(CorrespondenceSummary(setting, len(scored), cd, fs, iou))
     return tuple(out)

@@ -1,7 +1,9 @@
 """The paper's evaluation protocol (Appendix "Evaluation Protocol") on scenes of posed meshes.
 
 Objects are paired by id (``object_NNN`` of the prediction with ``object_NNN`` of the ground
-truth, :mod:`mirascene.evaluate.pairing`). Every ground-truth object is scored: one that the
+truth, :mod:`mirascene.evaluate.pairing`), or, for segmented masks, by a Hungarian matching of
+the 2D masks (:mod:`mirascene.evaluate.matching`; unmatched predictions are false positives).
+Every ground-truth object is scored: one that the
 prediction lacks (failed, missing from ``scene.glb``, or marked failed in ``poses.json``) gets
 the worst-case values of :class:`EvaluationConfig` (IoUs and F-score 0, CD / EMD / ADD-S /
 ICP-Rot at their caps), so that a failure lowers its scene's means instead of dropping the
@@ -37,7 +39,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Literal
 
@@ -52,7 +54,6 @@ from mirascene.evaluate.alignment import (
     silhouettes,
 )
 from mirascene.evaluate.correspondence import CorrespondenceResult, evaluate_correspondence
-from mirascene.evaluate.robust_icp import RobustIcpConfig, RobustIcpResult, robust_icp
 from mirascene.evaluate.metrics import (
     IcpRotation,
     add_s,
@@ -60,7 +61,9 @@ from mirascene.evaluate.metrics import (
     icp_rotation_error,
     mask_iou,
 )
+from mirascene.evaluate.occlusion import with_occlusion
 from mirascene.evaluate.pairing import MISSING, PLACED, pair_objects, posed_vertices
+from mirascene.evaluate.robust_icp import RobustIcpConfig, RobustIcpResult, robust_icp
 from mirascene.geometry.types import PinholeCamera
 
 __all__ = [
@@ -123,6 +126,12 @@ class EvaluationConfig:
     0.1 d success threshold of ADD-S)."""
     cap_icp_rot: float = 180.0
     """ICP-Rot (degrees) of an object the prediction lacks: the largest rotation angle."""
+    matching: Literal["auto", "id", "masks"] = "auto"
+    """How predicted objects are paired with ground-truth ones: by object id, or by a
+    Hungarian matching of their 2D masks (:mod:`mirascene.evaluate.matching`); ``auto``
+    matches by masks when the prediction's ``masks/masks.json`` says a segmenter made them."""
+    match_iou: float = 0.5
+    """Least 2D mask IoU of a match (matching by masks)."""
     clip_to_caps: bool = True
     """Clip the CD, EMD, ADD-S and ICP-Rot of placed objects at the caps too, so that a cap is
     the worst value any object can get and leaving an object out never scores better than
@@ -134,6 +143,9 @@ class EvaluationConfig:
             raise ValueError(f"need 3 <= emd_samples <= samples, got {got}")
         if not (self.fscore_threshold > 0 and self.renormalize >= 0):
             raise ValueError("fscore_threshold must be > 0 and renormalize >= 0")
+        if self.matching not in ("auto", "id", "masks") or not 0 < self.match_iou <= 1:
+            got = f"{self.matching!r}, {self.match_iou}"
+            raise ValueError(f"matching must be auto, id or masks with 0 < match_iou <= 1: {got}")
         if self.frame not in ("world", "camera"):
             raise ValueError(f"frame must be 'world' or 'camera', got {self.frame!r}")
         caps = (self.cap_cd, self.cap_emd, self.cap_add_s, self.cap_icp_rot)
@@ -175,6 +187,9 @@ class ObjectResult:
     status: str = PLACED
     """``ok`` where placed; else why not (``poses.json``'s status, e.g. ``failed``, or
     ``missing``)."""
+    occlusion: float = float("nan")
+    """The GT object's occlusion ``1 - visible / amodal`` pixels (the case's
+    ``gt/occlusion.json``; NaN without one), the key of :mod:`mirascene.evaluate.occlusion`."""
 
 
 @dataclass(frozen=True)
@@ -190,6 +205,10 @@ class SceneResult:
     """``(4, 4)`` similarity of the scene-level alignment, from the prediction's evaluation frame
     to the GT's normalised one (None: not run)."""
     seconds: float = 0.0
+    false_positives: int = 0
+    """Predicted objects matched to no ground-truth object (matching by masks; not scored)."""
+    matching: dict | None = None
+    """The mask matching (:meth:`~mirascene.evaluate.matching.MaskMatching.to_dict`), if any."""
 
     def mean(self, metric: str) -> float:
         """Mean of ``metric`` over the objects with a finite value (NaN if none)."""
@@ -236,6 +255,8 @@ class Summary:
     """Per metric, the mean over the evaluated scenes of their object means."""
     placed: int = 0
     """Objects of the evaluated scenes that the predictions placed (of ``objects``)."""
+    false_positives: int = 0
+    """Predicted objects of the evaluated scenes matched to no ground-truth object."""
 
 
 def summarize(results: Sequence[SceneResult]) -> Summary:
@@ -249,7 +270,8 @@ def summarize(results: Sequence[SceneResult]) -> Summary:
         values = values[np.isfinite(values)]
         means[m] = float(values.mean()) if len(values) else float("nan")
     objects = sum(len(r.objects) for r in ok)
-    return Summary(len(ok), len(results) - len(ok), objects, means, sum(r.placed for r in ok))
+    fp = sum(r.false_positives for r in ok)
+    return Summary(len(ok), len(results) - len(ok), objects, means, sum(r.placed for r in ok), fp)
 
 
 def evaluate_scene(
@@ -370,6 +392,7 @@ def evaluate_case(
     whose files disagree with the run its ``poses.json`` records
     (:func:`mirascene.formats.manifest.check_folder`: a file of another run, a changed or missing
     file)."""
+    from mirascene.evaluate.matching import by_masks, read_matched_case
     from mirascene.evaluate.pairing import read_prediction
     from mirascene.formats.cases import read_case
     from mirascene.formats.manifest import check_folder
@@ -380,8 +403,12 @@ def evaluate_case(
         case = read_case(case_dir, strict_gt=False)
         if case.objects is None:
             raise ValueError(f"{case_dir / 'gt' / 'scene_camera.glb'}: missing")
-        pred = read_prediction(pred_scene, case.objects, poses)
-        return evaluate_scene(
+        matching = None
+        if by_masks(config.matching, pred_scene.parent if poses is None else Path(poses).parent):
+            pred, matching = read_matched_case(pred_scene, case, poses, config.match_iou)
+        else:
+            pred = read_prediction(pred_scene, case.objects, poses)
+        result = evaluate_scene(
             pred.objects,
             case.objects,
             case.camera,
@@ -391,5 +418,11 @@ def evaluate_case(
             config=config,
             status=pred.status,
         )
+        if case.occlusion is not None:  # each GT object's occlusion, for the bucket tables
+            result = with_occlusion(result, case.occlusion)
+        if matching is None:
+            return result
+        fp = len(matching.false_positives)
+        return replace(result, false_positives=fp, matching=matching.to_dict())
     except ValueError as err:  # includes numpy's LinAlgError
         return SceneResult(case_dir.name, index, error=str(err))

@@ -11,6 +11,7 @@
     CASE/depth/<source>/fov_x_rad.txt      horizontal field of view in radians
     CASE/gt/scene_camera.glb               nodes object_000 ... (see mirascene.formats.glb)
     CASE/gt/camera.json                    {"H", "W", "fov_x", "fov_y", "c2w"}
+    CASE/gt/occlusion.json                 per object 1 - visible / amodal pixels (optional)
 
 Atomicity: :func:`write_case` writes the whole folder under a hidden temporary name beside
 ``CASE`` (``.CASE.<random>.tmp``) and renames it into place as the last step, so ``CASE`` either
@@ -43,6 +44,7 @@ from PIL import Image
 from mirascene.formats.atomic import write_bytes_atomic, write_text_atomic
 from mirascene.formats.glb import SceneObject, read_scene_glb, write_scene_glb
 from mirascene.formats.images import read_image, read_mask
+from mirascene.formats.occlusion import OCCLUSION_FILE, check_rates, occlusion_json, read_occlusion
 from mirascene.geometry.camera import intrinsics_from_fov
 from mirascene.geometry.types import PinholeCamera
 
@@ -85,6 +87,9 @@ class CaseData:
     """``(4, 4)`` float64 camera-to-world matrix of the ground truth, or None."""
     depth_source: str | None = "gt"
     """Name of the ``depth/<source>/`` folder; None when the case has no depth."""
+    occlusion: tuple[float, ...] | None = None
+    """Ground truth: per object ``1 - visible / amodal`` pixels (``gt/occlusion.json``,
+    :mod:`mirascene.formats.occlusion`); None when the case has no such file."""
 
     def __post_init__(self) -> None:
         set_ = lambda name, value: object.__setattr__(self, name, value)
@@ -120,6 +125,11 @@ class CaseData:
             set_("objects", list(self.objects))
             if len(self.objects) != masks.shape[0]:
                 raise ValueError(f"{len(self.objects)} GT objects for {masks.shape[0]} masks")
+        if self.occlusion is not None:
+            set_("occlusion", check_rates(self.occlusion, "occlusion"))
+            if len(self.occlusion) != masks.shape[0]:
+                got = f"{len(self.occlusion)} occlusion rates for {masks.shape[0]} masks"
+                raise ValueError(got)
         if self.c2w is not None:
             if self.camera is None:
                 raise ValueError("c2w needs a camera (gt/camera.json holds H, W, fov_x, fov_y)")
@@ -245,7 +255,8 @@ def read_case(
                 f"{gt_dir / 'scene_camera.glb'}: {len(objects)} objects but {len(masks)} masks "
                 f"in {root / 'input'}"
             )
-    return CaseData(image, masks, depth, pcm, valid, camera, objects, c2w, source)
+    occlusion = read_occlusion(gt_dir / OCCLUSION_FILE, len(masks)) if gt else None
+    return CaseData(image, masks, depth, pcm, valid, camera, objects, c2w, source, occlusion)
 
 
 def find_cases(parent: str | os.PathLike) -> list[Path]:
@@ -321,6 +332,8 @@ def _write_files(root: Path, case: CaseData) -> None:
             [o.mesh for o in case.objects],
             [o.pose for o in case.objects],
         )  # nodes object_000 ... in mask order, whatever the objects' own names
+    if case.occlusion is not None:
+        write_text_atomic(root / "gt" / OCCLUSION_FILE, occlusion_json(case.occlusion))
     if case.camera is not None and (case.has_gt or case.depth_source in ("gt", None)):
         k = case.camera.intrinsics
         record = {

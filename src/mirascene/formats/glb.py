@@ -37,6 +37,7 @@ from mirascene.geometry.transforms import Y_UP_FROM_Z_UP, Z_UP_FROM_Y_UP
 from mirascene.geometry.types import Sim3
 
 __all__ = [
+    "FLOOR_NODE",
     "Y_UP_FROM_Z_UP",
     "Z_UP_FROM_Y_UP",
     "SceneObject",
@@ -50,6 +51,10 @@ __all__ = [
 ]
 
 
+FLOOR_NODE = "floor"
+"""Name of the floor node of a reconstruction's ``scene.glb`` (stage ``physics``): a square in
+the floor plane, camera-frame vertices, identity matrix. Readers of objects skip it (it is not
+``object_NNN``); :func:`read_scene_glb` with ``names=[FLOOR_NODE]`` reads it."""
 _SIMILARITY_ATOL = 1e-5
 """Orthonormality tolerance for node matrices (files may store float32 matrices)."""
 _AUTO_PATTERNS = (re.compile(r"^object_(\d+)$"), re.compile(r"^geometry_(\d+)$"))

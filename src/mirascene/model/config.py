@@ -12,6 +12,7 @@ mechanism at sizes that train on two CPU cores. Configs serialise to plain dicts
 from __future__ import annotations
 
 import dataclasses
+import types
 import typing
 from dataclasses import dataclass, field
 
@@ -293,23 +294,65 @@ def config_to_dict(config: object) -> dict:
     return dataclasses.asdict(config)  # type: ignore[arg-type]
 
 
-def config_from_dict(cls: type, data: dict):
+def config_from_dict(cls: type, data: dict, where: str = ""):
     """Rebuild dataclass ``cls`` from :func:`config_to_dict` output; unknown keys are an error,
-    missing keys take the field default."""
+    missing keys take the field default.
+
+    Every value is checked against its field's type before the config is built (``int`` not
+    ``bool``, ``float`` or an ``int``, ``str``, ``bool``, a ``Literal``'s choices, a list for a
+    ``tuple``, an object for a nested config, ``None`` only where the type allows it), so that a
+    damaged ``config.json`` is a one-line ``ValueError`` naming the field (``where`` prefixes
+    its path, e.g. ``config.transformer``), never a ``TypeError`` from deep inside a model.
+    """
+    where = where or cls.__name__
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected an object of {cls.__name__} fields, got {data!r}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise ValueError(f"{cls.__name__}: unknown config keys {sorted(unknown)}")
-    kwargs = {}
-    for name, value in data.items():
-        kind = hints[name]
-        if dataclasses.is_dataclass(kind):
-            value = config_from_dict(kind, value)
-        elif typing.get_origin(kind) is tuple:
-            value = tuple(value)
-        kwargs[name] = value
-    return cls(**kwargs)
+        raise ValueError(f"{where}: unknown config keys {sorted(unknown)}")
+    kwargs = {name: _checked(hints[name], value, f"{where}.{name}") for name, value in data.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as err:  # a type this check does not know; still one line
+        raise ValueError(f"{where}: {err}") from None
+
+
+def _checked(kind, value, where: str):
+    """``value`` as field type ``kind`` (see :func:`config_from_dict`), else a ``ValueError``."""
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        rest = [a for a in args if a is not type(None)]
+        if len(rest) == 1:
+            return _checked(rest[0], value, where)
+        return value
+    if dataclasses.is_dataclass(kind):
+        return config_from_dict(kind, value, where)
+    if origin is typing.Literal:
+        if value not in args or isinstance(value, bool) != isinstance(args[0], bool):
+            raise ValueError(f"{where}: expected one of {list(args)}, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{where}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_checked(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if args and len(value) != len(args):
+            raise ValueError(f"{where}: expected {len(args)} values, got {value!r}")
+        kinds = args or (object,) * len(value)
+        return tuple(_checked(t, v, f"{where}[{i}]") for i, (t, v) in enumerate(zip(kinds, value)))
+    expected = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+    if kind not in expected:
+        return value
+    ok = isinstance(value, kind) and (kind is bool or not isinstance(value, bool))
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if not ok:
+        raise ValueError(f"{where}: expected {expected[kind]}, got {value!r}")
+    return value
 
 
 __all__ = [

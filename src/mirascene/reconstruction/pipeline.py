@@ -39,10 +39,17 @@ from mirascene.geometry.config import AlignConfig, CorrespondenceConfig
 from mirascene.geometry.meshing import occupancy_to_mesh, project_vertex_colors
 from mirascene.geometry.types import ObjectCrop, Sim3
 from mirascene.geometry.voxels import voxelize
+from mirascene.physics.config import PhysicsConfig
+from mirascene.physics.types import PhysicsResult
+from mirascene.reconstruction.baselines import decoded_fit
+from mirascene.reconstruction.physics_stage import compute_physics, physics_result
 from mirascene.reconstruction.stages import StageCache, digest, plain_mesh, stage_keys
 from mirascene.reconstruction.types import ObjectPrediction, ReconstructedObject
 
-Solver = Literal["independent", "joint"]
+Solver = Literal["umeyama", "ransac", "irls", "joint"]
+"""The align stage's solver: one per-object method of :func:`estimate_similarity`, or the joint
+shared-up solver on top of per-object RANSAC fits."""
+SOLVERS: tuple[str, ...] = ("umeyama", "ransac", "irls", "joint")
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +61,9 @@ class SceneInput:
     masks: np.ndarray
     """``(K, H, W)`` bool."""
     depth: DepthMap
+    floor_mask: np.ndarray | None = None
+    """``(H, W)`` bool floor pixels (the release's ``floor_mask.png``), or None: the floor is
+    fitted to the pixels outside every mask (stage ``physics``)."""
 
     def __post_init__(self) -> None:
         h, w = np.asarray(self.image).shape[:2]
@@ -71,12 +81,16 @@ class ReconstructionConfig:
     """``R`` of the object crops (the model's CCM resolution)."""
     box_factor: float = 1.2
     """Crop side over the longest side of the mask's bounding box."""
-    solver: Solver = "independent"
-    """Per-object RANSAC fits, or the joint shared-up solver on top of them."""
+    solver: Solver = "ransac"
+    """``ransac`` (the paper's), ``umeyama`` (plain least squares) or ``irls`` (Huber) per
+    object, or ``joint``: the shared-up solver on top of per-object RANSAC fits. Objects whose
+    pose is decoded from the layout stream (the baselines) take that pose instead."""
     correspondence: CorrespondenceConfig = field(default_factory=CorrespondenceConfig)
     """Correspondence filters (near-origin, depth edges)."""
     align: AlignConfig = field(default_factory=AlignConfig)
     """Robust similarity fitting."""
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    """Stage ``physics`` after align: floor, support and gravity, no interpenetration."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +110,16 @@ class Reconstruction:
     """What made it: ``{"version", "config" (the resolved :class:`ReconstructionConfig`),
     "predictor" (its fingerprint: weights digest, sampling settings, seed)}``; written into
     ``report.json``."""
+    physics: PhysicsResult | None = None
+    """Stage ``physics``: the floor and each object's adjusted pose (None: switched off)."""
+
+    def pose(self, index: int) -> Sim3 | None:
+        """The pose object ``index`` is placed at: the adjusted one of stage ``physics`` where
+        it ran, else the fitted one (None when the object has no fit)."""
+        if self.physics is not None and self.physics.pose(index) is not None:
+            return self.physics.pose(index)
+        fit = self.objects[index].fit
+        return None if fit is None else fit.transform
 
 
 class Predictor(Protocol):
@@ -171,11 +195,19 @@ class Reconstructor:
         keys = stage_keys(scene, self.config, self.predictor.fingerprint())
         run = StageCache(self.cache_dir, keys, self.force)
         crops = run("crop", _each(lambda k: self._crop(scene, k)))
-        preds = run("predict", _each(lambda k: self._predict(scene, crops, k)))
+        # lazily, object by object: each prediction is cached as it finishes (a kill keeps them)
+        preds = run("predict", lambda ks: (self._predict(scene, crops, k) for k in ks))
         pasted = run("paste", _each(lambda k: _paste(preds[k], crops[k], scene, k)))
         pairs = run("correspond", lambda ks: self._correspond(pasted, scene, ks))
-        fits = run("align", lambda ks: self._align(pairs, ks))
+        fits = run("align", lambda ks: self._align(pairs, ks, preds))
         meshes = run("mesh", _each(lambda k: _mesh(preds[k], fits[k], scene)))
+        physics = None
+        if self.config.physics.enabled and len(fits):  # the objects together: floor, contacts
+            cfg = self.config.physics
+            adjusted = run(
+                "physics", lambda ks: compute_physics(scene, fits, meshes, pairs, cfg, ks)
+            )
+            physics = physics_result(adjusted)
         objects = tuple(map(_assemble, range(len(crops)), crops, fits, meshes, pairs))
         ccms, valid = _stack(pasted, scene.image.shape[:2])
         timings = {stage: r["seconds"] for stage, r in run.report.items()}
@@ -184,7 +216,7 @@ class Reconstructor:
             "config": dataclasses.asdict(self.config),
             "predictor": self.predictor.fingerprint(),
         }
-        return Reconstruction(objects, ccms, valid, timings, run.report, provenance)
+        return Reconstruction(objects, ccms, valid, timings, run.report, provenance, physics)
 
     def _crop(self, scene: SceneInput, k: int):
         cfg = self.config
@@ -200,11 +232,17 @@ class Reconstructor:
             ccms, d.pcm, masks[ks], valid, d.valid, self.config.correspondence
         )
 
-    def _align(self, pairs: list, ks: list[int]) -> list:
+    def _align(self, pairs: list, ks: list[int], preds: list | None = None) -> list:
         cfg = self.config
-        joint = cfg.solver == "joint"  # couples the objects: refit them all
-        fits = {
-            k: estimate_similarity(pairs[k].canonical, pairs[k].camera, "ransac", config=cfg.align)
+        if cfg.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {cfg.solver!r}; choose one of {', '.join(SOLVERS)}")
+        decoded = {k: p.pose for k, p in enumerate(preds or ()) if _has_pose(p)}
+        joint = cfg.solver == "joint" and not decoded  # couples the objects: refit them all
+        method = "ransac" if cfg.solver == "joint" else cfg.solver
+        fits = {  # a baseline's decoded pose is its fit; the solver fits the others' CCM pairs
+            k: decoded_fit(decoded[k], pairs[k], cfg.align)
+            if k in decoded
+            else estimate_similarity(pairs[k].canonical, pairs[k].camera, method, config=cfg.align)
             for k in (range(len(pairs)) if joint else ks)
         }
         if joint and sum(f.ok for f in fits.values()) >= 2:
@@ -216,6 +254,10 @@ class Reconstructor:
             )
             fits = dict(enumerate(joint_fit.fits))
         return [fits[k] for k in ks]
+
+
+def _has_pose(pred) -> bool:
+    return pred is not None and pred.pose is not None
 
 
 def _each(fn):
@@ -268,6 +310,7 @@ def _assemble(index, crop, fit, mesh, pairs) -> ReconstructedObject:
 
 
 __all__ = [
+    "SOLVERS",
     "OraclePredictor",
     "Predictor",
     "Reconstruction",

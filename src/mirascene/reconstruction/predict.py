@@ -29,15 +29,17 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from mirascene.config import MAX_SAMPLING_STEPS, check_int_range, check_seed
 from mirascene.geometry.crop import crop_image
 from mirascene.geometry.types import ObjectCrop
-from mirascene.model.checkpoint import CONFIG_NAME, VAE_DIR, WEIGHTS_NAME
+from mirascene.model.checkpoint import CONFIG_NAME, VAE_DIR, WEIGHTS_NAME, verify_checksums
 from mirascene.model.flow import sample
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
+from mirascene.reconstruction.baselines import layout_prediction
 from mirascene.reconstruction.types import ObjectPrediction
 
-DEFAULT_CHECKPOINT = Path(__file__).parent / "weights" / "tiny-ccm"
+DEFAULT_CHECKPOINT = Path(__file__).parents[1] / "weights" / "tiny-ccm"
 """The shipped tiny CCM checkpoint (trained by ``scripts/train_tiny.sh``)."""
 
 
@@ -50,7 +52,26 @@ class SamplingConfig:
     guidance_scale: float | None = None
     """Classifier-free guidance scale of the geometry stream."""
     seed: int = 0
-    """Object ``k`` is sampled from a generator seeded with ``seed + k``."""
+    """Run seed in ``[0, 2**63 - 1]``; object ``k`` is sampled from a generator seeded with
+    :func:`object_seed` ``(seed, k)``."""
+
+    def __post_init__(self) -> None:
+        check_seed(self.seed, "sampling seed")
+        if self.steps is not None:
+            check_int_range(self.steps, 1, MAX_SAMPLING_STEPS, "sampling steps")
+
+
+SEEDING = "sha256-v1"
+"""Name of the :func:`object_seed` scheme (part of the fingerprint: a new scheme is a miss)."""
+
+
+def object_seed(seed: int, index: int) -> int:
+    """The torch seed of object ``index`` in a run seeded ``seed``: the first 8 bytes, read as a
+    big-endian unsigned 64-bit integer, of ``SHA-256("mirascene/object-seed/v1:{seed}:{index}")``
+    (ASCII, decimal integers). Unlike ``seed + index``, runs of nearby seeds share no object
+    seeds (run 0's object 1 is not run 1's object 0)."""
+    text = f"mirascene/object-seed/v1:{int(seed)}:{int(index)}"
+    return int.from_bytes(hashlib.sha256(text.encode("ascii")).digest()[:8], "big")
 
 
 def load_checkpoint(
@@ -66,6 +87,7 @@ def load_checkpoint(
     if not path.is_dir():
         what = "the shipped checkpoint" if directory is None else "checkpoint folder"
         raise ValueError(f"{what} {path} does not exist")
+    verify_checksums(path, required=directory is None)  # the shipped one must match its digests
     model = CoGenModel.from_pretrained(path)
     vae = SparseStructureVAE.from_pretrained(path / VAE_DIR)
     if vae.config != model.config.vae:
@@ -93,7 +115,11 @@ def file_digest(path: str | os.PathLike, full_limit: int = 512 << 20) -> str:
 
 class ModelPredictor:
     """``ModelPredictor(model, vae)(scene, crop, k) -> ObjectPrediction`` (see the module
-    docstring); implements :class:`mirascene.reconstruction.pipeline.Predictor`."""
+    docstring); implements :class:`mirascene.reconstruction.pipeline.Predictor`.
+
+    A Raw-pose or Coord-Cube checkpoint is sampled the same way (same conditions, crop point
+    map included, same seeds); its prediction carries the pose decoded from the layout stream
+    and no CCM (:mod:`mirascene.reconstruction.baselines`)."""
 
     def __init__(
         self,
@@ -103,11 +129,6 @@ class ModelPredictor:
         device: str | torch.device = "cpu",
         weights_id: str = "",
     ) -> None:
-        if model.config.layout.kind != "ccm":
-            raise ValueError(
-                f"the {model.config.layout.kind!r} baseline decodes a pose, not a CCM; the "
-                "reconstruction pipeline needs a ccm checkpoint"
-            )
         self.device = torch.device(device)
         self.model, self.vae = model.to(self.device).eval(), vae.to(self.device).eval()
         self.sampling = sampling or SamplingConfig()
@@ -136,7 +157,8 @@ class ModelPredictor:
 
     def fingerprint(self) -> str:
         s = self.sampling
-        return f"model:{self.weights_id}:steps={s.steps}:cfg={s.guidance_scale}:seed={s.seed}"
+        seeds = f"seed={s.seed}:{SEEDING}"
+        return f"model:{self.weights_id}:steps={s.steps}:cfg={s.guidance_scale}:{seeds}"
 
     @torch.no_grad()
     def __call__(self, scene, crop: ObjectCrop, index: int) -> ObjectPrediction:
@@ -151,7 +173,8 @@ class ModelPredictor:
             ),
         }
         batch = {k: v.to(self.device) for k, v in batch.items()}
-        generator = torch.Generator(self.device).manual_seed(self.sampling.seed + index)
+        seed = object_seed(self.sampling.seed, index)
+        generator = torch.Generator(self.device).manual_seed(seed)
         out = sample(
             self.model,
             self.model.encode_conditions(batch),
@@ -160,6 +183,8 @@ class ModelPredictor:
             generator=generator,
         )
         occupancy = self.vae.decode(out.geometry.float())[0, 0] > 0
+        if self.model.config.layout.kind != "ccm":  # Raw / Coord Cube: the pose is decoded
+            return layout_prediction(self.model.layout, out.layout, occupancy.cpu().numpy(), crop)
         ccm = _resize(self.model.layout.decode(out.layout.float()), size, "nearest")
         return ObjectPrediction(
             occupancy=occupancy.cpu().numpy(),
@@ -196,9 +221,12 @@ def _resize(x: torch.Tensor, size: int, mode: str) -> torch.Tensor:
 
 __all__ = [
     "DEFAULT_CHECKPOINT",
+    "MAX_SAMPLING_STEPS",
+    "SEEDING",
     "ModelPredictor",
     "SamplingConfig",
     "file_digest",
     "load_checkpoint",
     "load_predictor",
+    "object_seed",
 ]

@@ -12,7 +12,9 @@ the manifest, and whose file reads back with that key inside, is loaded instead 
 anything else (a changed input, a missing, truncated or corrupt file) is a miss and is computed
 again. ``force`` names stages to recompute together with every stage after them.
 
-Every file is written atomically (:mod:`mirascene.formats.atomic`), the manifest after each stage.
+Every file is written atomically (:mod:`mirascene.formats.atomic`), the manifest after each
+stored result, so that what is finished survives a kill (the ``predict`` stage yields its
+objects one by one).
 """
 
 from __future__ import annotations
@@ -39,9 +41,10 @@ from mirascene.geometry.types import (
     Sim3,
     SimilarityFit,
 )
+from mirascene.physics.types import Adjustment
 from mirascene.reconstruction.types import ObjectPrediction
 
-STAGES = ("crop", "predict", "paste", "correspond", "align", "mesh")
+STAGES = ("crop", "predict", "paste", "correspond", "align", "mesh", "physics")
 """The cached per-object stages, in data-flow order (``assemble`` is not cached: it is cheap)."""
 FORMAT = 1
 """Version of the cache layout and of the keys; bumping it invalidates every cached result."""
@@ -96,7 +99,13 @@ def stage_keys(scene, config, fingerprint: str) -> dict[str, list[str]]:
     coupled = tuple(correspond) if config.solver == "joint" else ()  # the joint fit couples all
     align = [digest("align", c, config.solver, config.align, coupled) for c in correspond]
     mesh = [digest("mesh", p, a, image) for p, a in zip(predict, align)]
-    return dict(zip(STAGES, (crop, predict, paste, correspond, align, mesh)))
+    floor_mask = getattr(scene, "floor_mask", None)  # physics couples all objects
+    floor_mask = None if floor_mask is None else digest(np.asarray(floor_mask, bool))
+    scene_physics = digest(
+        "physics", mesh, depth, masks, floor_mask, getattr(config, "physics", None)
+    )
+    physics = [digest(scene_physics, k) for k in range(len(masks))]
+    return dict(zip(STAGES, (crop, predict, paste, correspond, align, mesh, physics)))
 
 
 def downstream(force: Iterable[str]) -> frozenset[str]:
@@ -133,9 +142,13 @@ class StageCache:
         if gone:
             self._write_manifest()
 
-    def __call__(self, stage: str, compute: Callable[[list[int]], list]) -> list:
+    def __call__(self, stage: str, compute: Callable[[list[int]], Iterable]) -> list:
         """Results of ``stage`` for every object: loaded where cached, else
-        ``compute(indices)`` (a list in the order of ``indices``)."""
+        ``compute(indices)`` (an iterable in the order of ``indices``).
+
+        Each computed result is stored, and the manifest rewritten, as soon as ``compute``
+        yields it: with a lazy ``compute`` (a generator) an error or a kill after object ``k``
+        keeps the results before it, and a rerun computes only the ones missing."""
         t0 = time.perf_counter()
         keys = self.keys[stage]
         results = [self._load(stage, k, key) for k, key in enumerate(keys)]
@@ -144,7 +157,7 @@ class StageCache:
             for k, value in zip(todo, compute(todo), strict=True):
                 results[k] = value
                 self._store(stage, k, keys[k], value)
-            self._write_manifest()
+                self._write_manifest()
         cached = [k for k in range(len(keys)) if k not in todo]
         seconds = time.perf_counter() - t0
         self.report[stage] = {"seconds": seconds, "computed": todo, "cached": cached}
@@ -238,7 +251,14 @@ def _to_arrays(value) -> tuple[dict, dict]:
         arrays = {"occupancy": value.occupancy, "ccm": value.ccm, "ccm_valid": value.ccm_valid}
         if value.mesh is not None:
             arrays |= {f"mesh_{n}": a for n, a in _mesh_arrays(value.mesh).items()}
-        return arrays, {"type": "prediction", "mesh": value.mesh is not None}
+        meta = {"type": "prediction", "mesh": value.mesh is not None}
+        if value.pose is not None:  # a baseline's decoded pose
+            arrays |= {
+                "pose_rotation": value.pose.rotation,
+                "pose_translation": value.pose.translation,
+            }
+            meta["pose_scale"] = value.pose.scale
+        return arrays, meta
     if isinstance(value, Correspondences):
         arrays = {"pixels": value.pixels, "canonical": value.canonical, "camera": value.camera}
         tau = None if value.edge_threshold is None else float(value.edge_threshold)
@@ -253,6 +273,8 @@ def _to_arrays(value) -> tuple[dict, dict]:
         meta |= {"refinements": int(value.refinements), "residuals": residuals}
         meta |= {"hit_iteration_cap": bool(value.hit_iteration_cap)}
         return arrays, {"type": "fit", "status": value.status, "method": value.method} | meta
+    if isinstance(value, Adjustment):
+        return value.to_record()
     if isinstance(value, tuple) and len(value) == 2:  # a pasted CCM and its validity
         return {"values": value[0], "valid": value[1]}, {"type": "pasted"}
     if hasattr(value, "vertices") and hasattr(value, "faces"):
@@ -268,7 +290,10 @@ def _from_arrays(meta: dict, a: dict):
         mesh = None
         if meta["mesh"]:
             mesh = plain_mesh(a["mesh_vertices"], a["mesh_faces"], a.get("mesh_colors"))
-        return ObjectPrediction(a["occupancy"], a["ccm"], a["ccm_valid"], mesh)
+        pose = None
+        if meta.get("pose_scale") is not None:
+            pose = Sim3(meta["pose_scale"], a["pose_rotation"], a["pose_translation"])
+        return ObjectPrediction(a["occupancy"], a["ccm"], a["ccm_valid"], mesh, pose)
     if kind == "correspondences":
         c = a["pixels"], a["canonical"], a["camera"]
         return Correspondences(*c, int(meta["candidates"]), meta["edge_threshold"])
@@ -285,6 +310,8 @@ def _from_arrays(meta: dict, a: dict):
             method=meta["method"],
             hit_iteration_cap=bool(meta.get("hit_iteration_cap", False)),
         )
+    if kind == "adjustment":
+        return Adjustment.from_record(meta, a)
     if kind == "pasted":
         return a["values"], a["valid"]
     if kind == "mesh":

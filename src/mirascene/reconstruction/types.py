@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mirascene.geometry.types import SimilarityFit
+from mirascene.geometry.types import Sim3, SimilarityFit
 
 if TYPE_CHECKING:  # trimesh is imported lazily by the stages that need meshes
     import trimesh
@@ -26,6 +26,10 @@ class ObjectPrediction:
     mesh: trimesh.Trimesh | None = None
     """A canonical mesh, when the predictor has one (oracle mode); else the mesh stage runs
     marching cubes on ``occupancy``."""
+    pose: Sim3 | None = None
+    """The pose decoded from the layout stream (the Raw-pose and Coord-Cube baselines,
+    :mod:`mirascene.reconstruction.baselines`): the align stage takes it as the fit instead of
+    fitting CCM pairs. None for the CCM method, whose pose comes from the alignment."""
 
 
 @dataclass(frozen=True, eq=False)
