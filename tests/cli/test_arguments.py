@@ -95,3 +95,14 @@ def test_one_device_policy():
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="no CUDA device"):
             resolve_device("cuda")
+
+
+@pytest.mark.parametrize("command", ["demo", "reconstruct", "train"])
+def test_every_model_command_has_the_one_device_option(command):
+    from mirascene.cli.app import build_parser
+    from mirascene.cli.arguments import DEVICES
+
+    parser = build_parser([command])
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    device = next(a for a in sub.choices[command]._actions if a.dest == "device")
+    assert device.default == "auto" and tuple(device.choices) == tuple(DEVICES)

@@ -11,7 +11,12 @@ from __future__ import annotations
 
 import argparse
 
-from mirascene.cli.arguments import check_sampling_arguments, positive_int
+from mirascene.cli.arguments import (
+    add_device_argument,
+    check_sampling_arguments,
+    positive_int,
+    resolve_device,
+)
 
 ROWS = {
     "model": "model ({checkpoint})",
@@ -39,7 +44,7 @@ def register(sub) -> None:
         "--checkpoint", metavar="DIR", help="a ccm checkpoint (default: the shipped one)"
     )
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle reconstruction")
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    add_device_argument(p)
     p.add_argument(
         "--samples", type=positive_int, default=20480, help="evaluation surface samples per object"
     )
@@ -61,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         steps=args.steps,
         oracle=not args.no_oracle,
         evaluation=evaluation,
-        device=args.device,
+        device=resolve_device(args.device),
     )
     n = demo.runs[0].objects
     print(f"scene: {n} objects of the held-out families {', '.join(demo.families)}")

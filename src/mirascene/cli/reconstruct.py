@@ -43,9 +43,11 @@ from pathlib import Path
 import numpy as np
 
 from mirascene.cli.arguments import (
+    add_device_argument,
     check_sampling_arguments,
     positive_float,
     positive_int,
+    resolve_device,
     shard_arg,
 )
 from mirascene.cli.mask_options import (
@@ -88,6 +90,7 @@ def register(sub) -> None:
     p.add_argument("--intrinsics", metavar="FILE", help="3 x 3 intrinsics (.npy or text)")
     p.add_argument("--oracle", action="store_true", help="ground-truth CCM and occupancy")
     p.add_argument("--checkpoint", metavar="DIR", help="a trained model (default: the shipped one)")
+    add_device_argument(p)
     p.add_argument(
         "--seed", type=int, default=0, help="sampling seed of the model, 0 to 2**63-1 (default: 0)"
     )
@@ -198,7 +201,8 @@ def build_predictor(args: argparse.Namespace, scene, case):
         )
     from mirascene.reconstruction.predict import load_predictor
 
-    return load_predictor(args.checkpoint, seed=args.seed, steps=args.steps)
+    device = resolve_device(args.device)
+    return load_predictor(args.checkpoint, seed=args.seed, steps=args.steps, device=device)
 
 
 def read_inputs(args: argparse.Namespace):

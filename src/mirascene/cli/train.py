@@ -33,7 +33,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from mirascene.cli.arguments import add_config_arguments, config_from_args
+from mirascene.cli.arguments import (
+    add_config_arguments,
+    add_device_argument,
+    config_from_args,
+    resolve_device,
+)
 from mirascene.config import PRESETS
 
 
@@ -60,7 +65,7 @@ def register(sub) -> None:
     p.add_argument("--families", nargs="+", metavar="F", help="train on these families only")
     p.add_argument("--exclude-families", nargs="+", default=[], metavar="F", help="hold these out")
     p.add_argument("--val-families", nargs="+", metavar="F", help="validate on these only")
-    p.add_argument("--device", choices=("cpu", "cuda"), help="(default: cuda when available)")
+    add_device_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_config_arguments(p, TrainConfig, "training settings (override the preset)")
     _add_ablation_arguments(p)
@@ -179,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             init=args.init,
             vae_source=args.vae,
-            device=args.device,
+            device=resolve_device(args.device),
             progress=not args.quiet,
         )
     val = "" if result.validation is None else f", validation {result.validation.as_dict('')}"
