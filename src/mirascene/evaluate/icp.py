@@ -174,8 +174,7 @@ def _icp(source, target, normals, max_distance, init, iterations, tolerance, tuk
         tree = cKDTree(dst)
     m = np.eye(4) if init is None else np.asarray(init, dtype=np.float64).copy()
     moved = apply_rigid(m, src)
-    nearest = _Nearest(tree, dst, max_distance) if INCREMENTAL else None
-    corr = nearest(moved) if nearest else _correspond(tree, moved, max_distance)
+    corr = _correspond(tree, moved, max_distance)
     done = 0
     for done in range(1, int(iterations) + 1):  # noqa: B007 (the count is returned)
         sel, idx, _ = corr
@@ -187,59 +186,11 @@ def _icp(source, target, normals, max_distance, init, iterations, tolerance, tuk
             break
         m = update @ m
         moved = apply_rigid(m, src)
-        prev, corr = corr, (nearest(moved) if nearest else _correspond(tree, moved, max_distance))
+        prev, corr = corr, _correspond(tree, moved, max_distance)
         d_fit = abs(_fitness(prev, src) - _fitness(corr, src))
         if d_fit < tolerance and abs(_rmse(prev) - _rmse(corr)) < tolerance:
             break
     return IcpResult(m[:3, :3].copy(), m[:3, 3].copy(), _fitness(corr, src), _rmse(corr), done)
-
-
-INCREMENTAL = True
-
-
-class _Nearest:
-    """Nearest target point within ``max_distance`` of each moving source point, the same
-    answer as a fresh k-d tree query every ICP iteration, with far fewer queries.
-
-    A query records for source point ``i`` at position ``p0_i`` its nearest target ``j_i`` and
-    the distance ``e_i`` to the second nearest (or the search bound ``B`` when there is none
-    within it). After the points move to ``p_i``, with ``delta_i = |p_i - p0_i|`` every target
-    other than ``j_i`` is at least ``e_i - delta_i`` away (triangle inequality), so ``j_i`` is
-    still the nearest whenever ``|p_i - q_j| < e_i - delta_i``; a point with no target within
-    ``B`` still has none within ``max_distance`` while ``B - delta_i > max_distance``. Only the
-    other points are queried again (``k = 2``, bound ``B = 2 max_distance``).
-    """
-
-    def __init__(self, tree: cKDTree, target: np.ndarray, max_distance: float):
-        self.tree, self.target, self.r = tree, target, float(max_distance)
-        self.bound = 2.0 * self.r
-        self.p0 = None
-
-    def __call__(self, points: np.ndarray):
-        if self.p0 is None:
-            self.p0 = points.copy()
-            n = len(points)
-            self.j = np.full(n, -1, np.int64)
-            self.e = np.zeros(n)
-            redo = np.arange(n)
-        else:
-            delta = np.linalg.norm(points - self.p0, axis=1)
-            has = self.j >= 0
-            d = np.full(len(points), np.inf)
-            d[has] = np.linalg.norm(points[has] - self.target[self.j[has]], axis=1)
-            keep = np.where(has, d < self.e - delta, self.bound - delta > self.r)
-            redo = np.flatnonzero(~keep)
-        if len(redo):
-            dist, idx = self.tree.query(points[redo], k=2, distance_upper_bound=self.bound)
-            found = np.isfinite(dist[:, 0])
-            self.j[redo] = np.where(found, idx[:, 0], -1)
-            self.e[redo] = np.where(np.isfinite(dist[:, 1]), dist[:, 1], self.bound)
-            self.p0[redo] = points[redo]
-        has = self.j >= 0
-        d = np.full(len(points), np.inf)
-        d[has] = np.linalg.norm(points[has] - self.target[self.j[has]], axis=1)
-        sel = np.flatnonzero(d < self.r)
-        return sel, self.j[sel], d[sel]
 
 
 def _correspond(tree: cKDTree, points: np.ndarray, max_distance: float):
