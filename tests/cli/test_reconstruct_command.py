@@ -8,6 +8,7 @@ import types
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from mirascene.cli import main
@@ -41,10 +42,11 @@ def _statuses(files):
 
 def test_image_path_runs_the_model_and_caches(files, model):
     assert main(_args(files)) == 0
-    assert model == [{"checkpoint": None, "seed": 0, "steps": None}]
+    auto = "cuda" if torch.cuda.is_available() else "cpu"  # --device auto
+    assert model == [{"checkpoint": None, "seed": 0, "steps": None, "device": auto}]
     assert set(_statuses(files)) == {"ok"} and (files / "out" / "scene.glb").is_file()
     assert main(_args(files, "--checkpoint", "ckpt", "--seed", "5", "--steps", "3")) == 0
-    assert model[-1] == {"checkpoint": "ckpt", "seed": 5, "steps": 3}
+    assert model[-1] == {"checkpoint": "ckpt", "seed": 5, "steps": 3, "device": auto}
     report = json.loads((files / "out" / "report.json").read_text())
     assert all(not r["computed"] for r in report["stages"].values())  # the stub's fingerprint
 
