@@ -1,6 +1,7 @@
 """``mira-scene demo``: the embedded end-to-end demo.
 
     mira-scene demo [--out DIR] [--seed N] [--steps N] [--checkpoint DIR] [--no-oracle]
+                    [--masks gt|auto]
 
 Renders a seeded scene from asset families the checkpoint never saw, reconstructs it with the
 model (and in oracle mode), evaluates both with the paper's protocol and prints the metrics and
@@ -44,6 +45,13 @@ def register(sub) -> None:
         "--checkpoint", metavar="DIR", help="a ccm checkpoint (default: the shipped one)"
     )
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle reconstruction")
+    p.add_argument(
+        "--masks",
+        choices=("gt", "auto"),
+        default="gt",
+        help="masks of the model run: the case's, or segmented from depth (auto; masks.png shows "
+        "them beside the ground truth's) (default: gt)",
+    )
     add_device_argument(p)
     p.add_argument(
         "--samples", type=positive_int, default=20480, help="evaluation surface samples per object"
@@ -67,8 +75,9 @@ def run(args: argparse.Namespace) -> int:
         oracle=not args.no_oracle,
         evaluation=evaluation,
         device=resolve_device(args.device),
+        masks=args.masks,
     )
-    n = demo.runs[0].objects
+    n = demo.scene_objects
     print(f"scene: {n} objects of the held-out families {', '.join(demo.families)}")
     print(f"case:  {demo.case} (input/, depth/, gt/)\n")
     labels = [LABELS[c].format(tau="0.1") for c in COLUMNS]
@@ -77,16 +86,26 @@ def run(args: argparse.Namespace) -> int:
     checkpoint = args.checkpoint or "shipped tiny-ccm"
     for r in demo.runs:
         name = ROWS[r.name].format(checkpoint=checkpoint)
+        if r.name == "model" and args.masks == "auto":
+            name += ", auto masks"
         if r.result.error is not None:
             print(f"| {name} | 0/{r.objects} | " + " | ".join("-" for _ in COLUMNS) + " |")
             continue
         means = r.result.means()
         cells = " | ".join(format_metric(c, means[c]) for c in COLUMNS)
-        print(f"| {name} | {r.reconstructed}/{r.objects} | {cells} |")
+        placed = f"{r.reconstructed}/{r.objects}"
+        if r.name == "model" and args.masks == "auto":  # GT objects placed, matched by masks
+            placed = f"{r.result.placed}/{n}"
+        print(f"| {name} | {placed} | {cells} |")
     print(
         "\nMetrics are over every object of the scene, an object not placed at the worst-case "
         "values; CD, EMD, ADD-S in normalised units, ICP-Rot in degrees (docs/metrics.md)."
     )
+    if demo.masks_picture is not None:
+        fp = demo.runs[0].result.false_positives
+        print(
+            f"auto masks: {demo.masks_picture} (image | ground truth | auto); {fp} false positives"
+        )
     for r in demo.runs:
         print(f"\n{r.name} ({r.seconds:.1f} s): {r.out}/")
         for f in ("scene.glb", "poses.json", "overlay.png", "novel.png", "report.json"):

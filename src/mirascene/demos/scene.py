@@ -6,11 +6,17 @@
          stages after ``predict``)
       -> evaluate both against the ground truth with the paper's protocol
 
+With ``masks="auto"`` the model run gets its masks from the geometric segmenter
+(:mod:`mirascene.segment`, the ``segment`` stage of ``reconstruct --masks auto``) instead of the
+case's, is evaluated by matching its masks to the ground truth, and ``masks.png`` shows the
+image, the ground-truth masks and the auto masks side by side (the oracle keeps the GT masks).
+
 Everything is seeded: the same seed and checkpoint give the same files and numbers.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import time
@@ -60,6 +66,10 @@ class DemoResult:
     families: tuple[str, ...]
     runs: tuple[DemoRun, ...]
     seconds: float
+    masks_picture: Path | None = None
+    """With ``masks="auto"``: image | ground-truth masks | auto masks (``out/masks.png``)."""
+    scene_objects: int = 0
+    """Ground-truth objects of the scene (a run's ``objects`` counts its own masks)."""
 
 
 def held_out_families(checkpoint: str | os.PathLike | None) -> tuple[str, ...]:
@@ -95,12 +105,16 @@ def run_demo(
     oracle: bool = True,
     evaluation: EvaluationConfig | None = None,
     device: str = "cpu",
+    masks: str = "gt",
 ) -> DemoResult:
     """Render, reconstruct and evaluate the demo scene into ``out`` (see the module docstring).
 
     ``out/data-seed<seed>/cases/<name>`` holds the case, ``out/model`` and ``out/oracle`` the
-    reconstructions (each with ``scene.glb``, ``overlay.png``, ``novel.png``, ...).
+    reconstructions (each with ``scene.glb``, ``overlay.png``, ``novel.png``, ...); ``masks``:
+    ``gt`` (the case's) or ``auto`` (segmented, module docstring).
     """
+    if masks not in ("gt", "auto"):
+        raise ValueError(f"masks must be gt or auto, got {masks!r}")
     t0, out = time.perf_counter(), Path(out)
     sampling = SamplingConfig(steps=steps, seed=seed)  # checks both before anything is written
     families = held_out_families(checkpoint)
@@ -123,8 +137,12 @@ def run_demo(
     runs = []
     for name, predictor in predictors.items():
         t1, dest = time.perf_counter(), out / name
-        rec = Reconstructor(predictor, config, cache_dir=dest / "stages")(scene)
-        write_reconstruction(dest, scene, rec)
+        if masks == "auto" and name == "model":
+            scene_k, rec = _auto_reconstruction(predictor, config, scene, dest)
+        else:
+            scene_k = scene
+            rec = Reconstructor(predictor, config, cache_dir=dest / "stages")(scene)
+            write_reconstruction(dest, scene, rec)
         done = [
             o.index for o in rec.objects if o.fit is not None and o.fit.ok and o.mesh is not None
         ]
@@ -132,7 +150,43 @@ def run_demo(
         runs.append(
             DemoRun(name, dest, result, len(done), len(rec.objects), time.perf_counter() - t1)
         )
-    return DemoResult(case_dir, families, tuple(runs), time.perf_counter() - t0)
+    picture = None
+    if masks == "auto":
+        picture = _masks_picture(out / "masks.png", case.image, case.masks, scene_k.masks)
+    seconds = time.perf_counter() - t0
+    return DemoResult(case_dir, families, tuple(runs), seconds, picture, case.num_objects)
+
+
+def _auto_reconstruction(predictor, config, scene: SceneInput, dest: Path):
+    """``(scene with the auto masks, reconstruction)`` of ``scene`` into ``dest`` as
+    ``reconstruct --masks auto`` makes it: segment stage cached, ``dest/masks/`` written."""
+    from mirascene.formats.transaction import replacing
+    from mirascene.reconstruction.outputs import write_outputs
+    from mirascene.reconstruction.segmentation import apply_segmentation, run_segment
+    from mirascene.segment import GeometricSegmenter
+
+    with replacing(dest) as tmp:
+        seg = run_segment(GeometricSegmenter(), scene.image, scene.depth, tmp / "stages")
+        scene = apply_segmentation(scene, seg, tmp)
+        rec = Reconstructor(predictor, config, cache_dir=tmp / "stages")(scene)
+        write_outputs(tmp, scene, rec)
+    return scene, rec
+
+
+def _masks_picture(path: Path, image, gt_masks, auto_masks) -> Path:
+    """``image | ground-truth masks | auto masks`` in instance colours, 4 px white between."""
+    import numpy as np
+    from PIL import Image
+
+    from mirascene.formats.atomic import write_bytes_atomic
+    from mirascene.vis.colors import masks_to_rgb
+
+    gap = np.full((image.shape[0], 4, 3), 255, np.uint8)
+    panels = [image, gap, masks_to_rgb(image, gt_masks), gap, masks_to_rgb(image, auto_masks)]
+    buf = io.BytesIO()
+    Image.fromarray(np.concatenate(panels, axis=1)).save(buf, format="PNG")
+    write_bytes_atomic(path, buf.getvalue())
+    return path
 
 
 def _evaluate(dest: Path, case_dir: Path, config: EvaluationConfig) -> SceneResult:

@@ -2,7 +2,7 @@
 
 Masks that a segmenter made (``mira-scene reconstruct --masks auto|sam``) are numbered in its
 own order, so predicted object ``k`` need not be ground-truth object ``k``, and there may be
-more or fewer of them. The predicted masks (``PRED/masks/mask_NNN.png``) are matched to the
+more or fewer of them. The predicted masks (``PRED/masks/NNN.png``) are matched to the
 ground-truth visible masks (``CASE/input/mask_NNN.png``) one-to-one by the Hungarian assignment
 (:func:`scipy.optimize.linear_sum_assignment`) maximising the summed 2D mask IoU; a pair counts
 as a match only when its IoU is at least :data:`MATCH_IOU` (0.5: then no mask can match two
@@ -63,8 +63,9 @@ class MaskMatching:
 def mask_iou_matrix(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """``(P, G)`` IoU ``|A & B| / |A | B|`` of ``(P, H, W)`` and ``(G, H, W)`` bool masks (0
     where both are empty)."""
-    a = np.asarray(pred, bool).reshape(len(pred), -1).astype(np.float64)
-    b = np.asarray(gt, bool).reshape(len(gt), -1).astype(np.float64)
+    pred, gt = np.asarray(pred, bool), np.asarray(gt, bool)
+    a = pred.reshape(len(pred), int(np.prod(pred.shape[1:]))).astype(np.float64)
+    b = gt.reshape(len(gt), int(np.prod(gt.shape[1:]))).astype(np.float64)
     inter = a @ b.T
     union = a.sum(1)[:, None] + b.sum(1)[None, :] - inter
     return np.where(union > 0, inter / np.maximum(union, 1), 0.0)

@@ -31,7 +31,7 @@ def mask_name(k: int) -> str:
 
 
 def write_segmentation(folder: str | os.PathLike, seg: Segmentation, **extra) -> None:
-    """Write ``seg`` into ``folder`` (``mask_NNN.png`` and ``masks.json`` with ``extra``)."""
+    """Write ``seg`` into ``folder`` (``NNN.png`` and ``masks.json`` with ``extra``)."""
     folder = Path(folder)
     for k, mask in enumerate(seg.masks):
         buf = io.BytesIO()

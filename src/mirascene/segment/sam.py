@@ -130,7 +130,8 @@ def mask_nms(masks: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
     """Indices (best first) kept by greedy NMS of ``(M, H, W)`` masks by ``scores``: a mask is
     dropped when its IoU with an already kept one exceeds ``iou``."""
     order = np.argsort(-np.asarray(scores), kind="stable")
-    flat = np.asarray(masks, bool).reshape(len(masks), -1).astype(np.float32)
+    masks = np.asarray(masks, bool)
+    flat = masks.reshape(len(masks), int(np.prod(masks.shape[1:]))).astype(np.float32)
     area = flat.sum(1)
     keep: list[int] = []
     for i in order:
