@@ -26,6 +26,12 @@ complete tables:
     OUT/objects.csv   one row per GT object     OUT/metrics.json  settings, summary, all rows
     OUT/scenes.csv    one row per scene         OUT/metrics.md    the paper's table
 
+``--protocol ours`` (the default) is this project's protocol; ``--protocol release`` follows the
+official release's evaluator where the two differ (:mod:`mirascene.evaluate.release`;
+docs/metrics.md, "The two protocols"); ``--renormalize 0`` gives 3D-IoU's single pass of the
+paper's text. The settings, with the protocol's name, go into every record and
+``metrics.json``.
+
 Exit status: 1 when every scene evaluated (with ``--collect``: every record collected) is an
 error row, with the first error on stderr; 0 otherwise.
 """
@@ -92,6 +98,16 @@ def register(sub) -> None:
         default="world",
         help="evaluation frame: world via gt/camera.json c2w (default) or camera",
     )
+    p.add_argument(
+        "--protocol",
+        choices=("ours", "release"),
+        default="ours",
+        help="ours (default): this project's protocol; release: the official release's "
+        "evaluator where the two differ (its sampler and 4096-sample diameter, EMD after "
+        "isotropic normalisation and plain ICP, estimated fine-ICP normals, 3D-IoU of the posed "
+        "samples without alignment, 2D-IoU rays through pixel corners, no clipping; "
+        "docs/metrics.md)",
+    )
     p.add_argument("--seed", type=int, default=0, help="surface sampling seed (default: 0)")
     p.add_argument(
         "--no-object-alignment", action="store_true", help="no robust ICP before CD / FS / EMD"
@@ -135,28 +151,16 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from mirascene.evaluate.protocol import EvaluationConfig, evaluate_case, summarize
+    from mirascene.evaluate.protocol import evaluate_case, summarize
     from mirascene.formats.atomic import write_text_atomic
     from mirascene.formats.cases import find_cases
 
-    config = EvaluationConfig(
-        samples=args.samples,
-        emd_samples=args.emd_samples,
-        fscore_threshold=args.fscore_threshold,
-        frame=args.frame,
-        object_alignment=not args.no_object_alignment,
-        layout_alignment=not args.no_layout_alignment,
-        renormalize=args.renormalize,
-        silhouettes=not args.no_2d_iou,
-        matching=args.match,
-        match_iou=args.match_iou,
-        seed=args.seed,
-    )
+    config = evaluation_config(args)
     cases = find_cases(args.gt)
     if not cases:
         raise ValueError(f"{args.gt}: no case folders (CASE/input/scene.png)")
     out = Path(args.out)
-    settings = _jsonable(asdict(config))
+    settings = _jsonable(asdict(config) | {"protocol": config.protocol})
     judged = []  # the scenes this run decides its exit status on
     if not args.collect:
         items = args.shard.items(len(cases))
@@ -188,6 +192,29 @@ def run(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def evaluation_config(args: argparse.Namespace):
+    """The :class:`~mirascene.evaluate.settings.EvaluationConfig` of the command line: the
+    preset of ``--protocol`` with the other options on top (``--no-layout-alignment`` only
+    when given: the release preset has no layout alignment)."""
+    from mirascene.evaluate.settings import EvaluationConfig
+
+    fields = {
+        "samples": args.samples,
+        "emd_samples": args.emd_samples,
+        "fscore_threshold": args.fscore_threshold,
+        "frame": args.frame,
+        "object_alignment": not args.no_object_alignment,
+        "renormalize": args.renormalize,
+        "silhouettes": not args.no_2d_iou,
+        "matching": args.match,
+        "match_iou": args.match_iou,
+        "seed": args.seed,
+    }
+    if args.no_layout_alignment:
+        fields["layout_alignment"] = False
+    return EvaluationConfig.preset(args.protocol, **fields)
 
 
 def _prediction(args: argparse.Namespace, name: str) -> dict:

@@ -33,15 +33,20 @@ and posed by the node's Sim(3).
 
 Scene means average the objects' finite values (placed or not); :func:`summarize` weighs
 scenes equally.
+
+This is the default protocol (``ours``). ``EvaluationConfig.preset("release")`` follows the
+official release's evaluator instead where the two differ (its sampler and sampled diameter,
+EMD after isotropic normalisation and a plain ICP, estimated fine-ICP normals and its second
+alignment space, 3D-IoU of the posed samples' boxes with no alignment, 2D-IoU rays through
+the pixel corners, no clipping): :mod:`mirascene.evaluate.release`, docs/metrics.md.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 
@@ -50,7 +55,6 @@ from mirascene.evaluate.alignment import (
     evaluation_frame,
     layout_iou,
     object_geometry,
-    posed_samples,
     silhouettes,
 )
 from mirascene.evaluate.correspondence import CorrespondenceResult, evaluate_correspondence
@@ -63,12 +67,17 @@ from mirascene.evaluate.metrics import (
 )
 from mirascene.evaluate.occlusion import with_occlusion
 from mirascene.evaluate.pairing import MISSING, PLACED, pair_objects, posed_vertices
-from mirascene.evaluate.robust_icp import RobustIcpConfig, RobustIcpResult, robust_icp
+from mirascene.evaluate.release import corner_ray_camera, make_sampler
+from mirascene.evaluate.release import object_geometry as release_geometry
+from mirascene.evaluate.robust_icp import RobustIcpResult, robust_icp
+from mirascene.evaluate.settings import PROTOCOLS, RELEASE, EvaluationConfig
 from mirascene.geometry.types import PinholeCamera
 
 __all__ = [
     "HIGHER_IS_BETTER",
     "METRICS",
+    "PROTOCOLS",
+    "RELEASE",
     "CorrespondenceResult",
     "EvaluationConfig",
     "EvaluationFrame",
@@ -86,83 +95,8 @@ METRICS = ("cd", "fscore", "emd", "iou_3d", "icp_rot", "iou_2d", "add_s")
 """Per-object metrics in the paper's column order (Table 1)."""
 HIGHER_IS_BETTER = frozenset({"fscore", "iou_3d", "iou_2d"})
 """The others (CD, EMD, ICP-Rot, ADD-S) are better when lower."""
-
-
-@dataclass(frozen=True)
-class EvaluationConfig:
-    """Settings of the protocol; the defaults are the paper's."""
-
-    samples: int = 20480
-    """Surface samples per object (prediction and ground truth each)."""
-    emd_samples: int = 1024
-    """Points per object of the exact EMD (the first ones of the samples)."""
-    fscore_threshold: float = 0.1
-    """F-score distance threshold in the normalised object space."""
-    frame: Literal["world", "camera"] = "world"
-    """Evaluation frame; ``world`` falls back to ``camera`` when a case has no ``c2w``."""
-    object_alignment: bool = True
-    """Robust ICP of each normalised object pair before CD / FS / EMD."""
-    layout_alignment: bool = True
-    """Scene normalisation and robust ICP before 3D-IoU (False: boxes of the posed objects)."""
-    renormalize: int = 3
-    """Layout: rounds at most of normalising the aligned predicted scene again (its box now seen
-    in the GT's orientation) and aligning once more, until its box moves by < 1e-3 of its size;
-    0: the single pass of the paper's text, whose box scale depends on the orientation."""
-    silhouettes: bool = True
-    """Render silhouettes for 2D-IoU (False: NaN)."""
-    seed: int = 0
-    """Surface sampling seed (with the scene and object index)."""
-    icp: RobustIcpConfig = field(default_factory=RobustIcpConfig)
-    """Settings of the robust ICP of the object and layout alignments."""
-    cap_cd: float = 2.0
-    """CD of an object the prediction lacks: ``2 d^2`` for a miss of ``d = 1`` by every point in
-    both directions, ``d`` being about the half side (0.95) of the normalised object box
-    ``[-0.95, 0.95]^3``; 5x the worst CD of unrelated shapes (0.39, docs/metrics.md)."""
-    cap_emd: float = 1.0
-    """EMD of an object the prediction lacks: every point moved by ``d = 1`` (as ``cap_cd``;
-    unrelated shapes measure at most 0.78)."""
-    cap_add_s: float = 1.0
-    """ADD-S of an object the prediction lacks: a mean miss of one GT diameter (10x the usual
-    0.1 d success threshold of ADD-S)."""
-    cap_icp_rot: float = 180.0
-    """ICP-Rot (degrees) of an object the prediction lacks: the largest rotation angle."""
-    matching: Literal["auto", "id", "masks"] = "auto"
-    """How predicted objects are paired with ground-truth ones: by object id, or by a
-    Hungarian matching of their 2D masks (:mod:`mirascene.evaluate.matching`); ``auto``
-    matches by masks when the prediction's ``masks/masks.json`` says a segmenter made them."""
-    match_iou: float = 0.5
-    """Least 2D mask IoU of a match (matching by masks)."""
-    clip_to_caps: bool = True
-    """Clip the CD, EMD, ADD-S and ICP-Rot of placed objects at the caps too, so that a cap is
-    the worst value any object can get and leaving an object out never scores better than
-    placing it (False: the raw values, as the release reports them)."""
-
-    def __post_init__(self) -> None:
-        if not 3 <= self.emd_samples <= self.samples:
-            got = f"{self.emd_samples} and {self.samples}"
-            raise ValueError(f"need 3 <= emd_samples <= samples, got {got}")
-        if not (self.fscore_threshold > 0 and self.renormalize >= 0):
-            raise ValueError("fscore_threshold must be > 0 and renormalize >= 0")
-        if self.matching not in ("auto", "id", "masks") or not 0 < self.match_iou <= 1:
-            got = f"{self.matching!r}, {self.match_iou}"
-            raise ValueError(f"matching must be auto, id or masks with 0 < match_iou <= 1: {got}")
-        if self.frame not in ("world", "camera"):
-            raise ValueError(f"frame must be 'world' or 'camera', got {self.frame!r}")
-        caps = (self.cap_cd, self.cap_emd, self.cap_add_s, self.cap_icp_rot)
-        if not all(np.isfinite(c) and c > 0 for c in caps) or self.cap_icp_rot > 180:
-            raise ValueError(f"caps must be finite and > 0 (ICP-Rot <= 180), got {caps}")
-
-    def worst(self) -> dict[str, float]:
-        """The values of an object the prediction lacks, per metric."""
-        return {
-            "cd": self.cap_cd,
-            "fscore": 0.0,
-            "emd": self.cap_emd,
-            "iou_3d": 0.0,
-            "icp_rot": self.cap_icp_rot,
-            "iou_2d": 0.0,
-            "add_s": self.cap_add_s,
-        }
+DEFAULT_CONFIG = EvaluationConfig()
+"""The default settings (this project's protocol, ``EvaluationConfig.preset("ours")``)."""
 
 
 @dataclass(frozen=True)
@@ -282,7 +216,7 @@ def evaluate_scene(
     *,
     name: str = "scene",
     index: int = 0,
-    config: EvaluationConfig = EvaluationConfig(),
+    config: EvaluationConfig = DEFAULT_CONFIG,
     status: Sequence[str] | None = None,
     align: Callable[..., RobustIcpResult] = robust_icp,
     rotation_error: Callable[..., IcpRotation] = icp_rotation_error,
@@ -326,26 +260,44 @@ def evaluate_scene(
     cfg, frame = config, evaluation_frame(c2w, config.frame)
     pred_in = [paired[k] for k in placed]
     gt_in = [gt[k] for k in placed]
-    seeds = [[cfg.seed, index, k] for k in placed]
-    ps = [posed_samples(o, cfg.samples, s) for o, s in zip(pred_in, seeds)]
-    gs = [posed_samples(o, cfg.samples, s) for o, s in zip(gt_in, seeds)]
+    sample = make_sampler(cfg, name, index)
+    ps = [sample(o, cfg.samples, k, "pred") for o, k in zip(pred_in, placed)]
+    gs = [sample(o, cfg.samples, k, "gt") for o, k in zip(gt_in, placed)]
     pv = [posed_vertices(o) for o in pred_in]
     gv = [posed_vertices(o) for o in gt_in]
+    if cfg.diameter_samples:  # the release: of GT samples, else of the vertices (exact)
+        gd = [
+            sample(o, cfg.diameter_samples, k, "gt_diameter").points for o, k in zip(gt_in, placed)
+        ]
+    else:
+        gd = gv
 
-    geometry = [object_geometry(p, g, frame, cfg, align) for p, g in zip(ps, gs)]
+    if (cfg.emd, cfg.fine_normals, cfg.icp_spaces) == ("aligned", "faces", "joint"):
+        geometry = [object_geometry(p, g, frame, cfg, align) for p, g in zip(ps, gs)]
+    else:  # any of the release's options (mirascene.evaluate.release)
+        pairs = [(None, None)] * len(placed)
+        if cfg.emd == "release":
+            pairs = [
+                (sample(p, cfg.emd_samples, k, "pred_emd"), sample(g, cfg.emd_samples, k, "gt_emd"))
+                for p, g, k in zip(pred_in, gt_in, placed)
+            ]
+        geometry = [release_geometry(p, g, frame, cfg, align, e) for p, g, e in zip(ps, gs, pairs)]
     iou_3d, layout = np.zeros(0), None
     if placed:
+        if cfg.box_points == "samples":
+            pv, gv = [s.points for s in ps], [s.points for s in gs]
         iou_3d, layout = layout_iou(ps, gs, pv, gv, frame, cfg, align)
     iou_2d = np.full(len(placed), np.nan)
     if camera is not None and cfg.silhouettes and placed:
-        iou_2d = mask_iou(silhouettes(pred_in, camera), silhouettes(gt_in, camera))
+        cam = corner_ray_camera(camera) if cfg.pixel_rays == "corner" else camera
+        iou_2d = mask_iou(silhouettes(pred_in, cam), silhouettes(gt_in, cam))
     worst = cfg.worst()
     values = {k: dict(worst, alignment=MISSING) for k in range(len(gt))}
     if camera is None or not cfg.silhouettes:
         for v in values.values():
             v["iou_2d"] = float("nan")
     for j, k in enumerate(placed):
-        d = float(diameter(gv[j]))
+        d = float(diameter(gd[j]))
         cd, fs, emd, stage = geometry[j]
         v = {
             "cd": cd,
@@ -381,7 +333,7 @@ def evaluate_case(
     pred_scene: str | Path,
     *,
     index: int = 0,
-    config: EvaluationConfig = EvaluationConfig(),
+    config: EvaluationConfig = DEFAULT_CONFIG,
     poses: str | Path | None = None,
 ) -> SceneResult:
     """:func:`evaluate_scene` of ``pred_scene`` (a ``scene.glb``, with the ``poses.json`` beside
