@@ -4,8 +4,12 @@ errors (exit status 1) before any work: no predictor is built and nothing is wri
 from __future__ import annotations
 
 import pytest
+import torch
 
 from mirascene.cli import main
+
+AUTO = "cuda" if torch.cuda.is_available() else "cpu"
+"""What ``--device auto`` resolves to here."""
 
 BAD = [
     ("--seed", "-1"),
@@ -45,7 +49,7 @@ def test_reconstruct_refuses_before_any_work(files, model, capsys, flag, value):
 def test_reconstruct_accepts_the_ends_of_the_ranges(files, model):
     out = files / "out"
     assert main(_reconstruct(files, out, "--seed", str(2**63 - 1)) + ["--steps", "1000"]) == 0
-    assert model == [{"checkpoint": None, "seed": 2**63 - 1, "steps": 1000}]
+    assert model == [{"checkpoint": None, "seed": 2**63 - 1, "steps": 1000, "device": AUTO}]
 
 
 @pytest.mark.parametrize(("flag", "value"), BAD)

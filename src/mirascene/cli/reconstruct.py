@@ -31,11 +31,16 @@ records the run id that every other file is checked against (:mod:`mirascene.for
 Exit status: 0 when the scene was written, even if some objects failed (an empty mask, too few
 correspondences): those are listed on stderr and carry their status in ``poses.json`` and
 ``report.json``. 1 for bad input, with a message naming the file; nothing is written then.
+A folder of cases reports each bad case on stderr (``CASE: error: ...``; its ``OUT/CASE`` is
+left as it was) and goes on with the next; the exit status is 1 at the end if any failed.
+``--depth-scale`` applies to a ``--depth`` file of any format; with a case folder (whose depth is
+in metres) or ``--depth-model`` it is refused.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -126,6 +131,18 @@ def register(sub) -> None:
         help=f"recompute these stages and all after them (segment, {', '.join(STAGES)})",
     )
     p.add_argument("--shard", type=shard_arg, default=Shard(), metavar="i/n")
+    p.add_argument(
+        "--no-floor",
+        dest="floor",
+        action="store_false",
+        help="leave the floor node out of scene.glb (poses.json still records the floor)",
+    )
+    p.add_argument(
+        "--no-physics",
+        dest="physics",
+        action="store_false",
+        help="skip stage physics (floor, support, overlaps): every pose as fitted, no floor",
+    )
     p.set_defaults(run=run)
 
 
@@ -147,16 +164,31 @@ def run(args: argparse.Namespace) -> int:
     if not cases:
         raise ValueError(f"{root}: no case folders (input/scene.png) found")
     model = None if args.oracle else build_predictor(args, None, None)  # one for all cases
-    for j in args.shard.items(len(cases)):
+    failed, mine = [], list(args.shard.items(len(cases)))
+    for j in mine:
         case_dir = cases[j]
         dest = out if len(cases) == 1 else out / case_dir.name
-        if segmenter is not None:  # the case's image and depth; its masks are not read
-            case, scene = None, _unmasked(case_dir / "input" / "scene.png", case_dir)
-        else:
-            case = read_case(case_dir, gt=args.oracle)  # ground truth only for --oracle
-            scene = SceneInput(case.image, case.masks, load_case_depth(case_dir))
-        report = reconstruct(args, scene, case, dest, model, segmenter)
+        try:
+            if segmenter is not None:  # the case's image and depth; its masks are not read
+                case, scene = None, _unmasked(case_dir / "input" / "scene.png", case_dir)
+            else:
+                case = read_case(case_dir, gt=args.oracle)  # ground truth only for --oracle
+                scene = SceneInput(case.image, case.masks, load_case_depth(case_dir))
+            report = reconstruct(args, scene, case, dest, model, segmenter)
+        except (ValueError, OSError) as err:  # this case is bad: say so, go on to the next
+            if len(cases) == 1 or os.environ.get("MIRASCENE_TRACEBACK", "") not in ("", "0"):
+                raise
+            print(f"{case_dir.name}: error: {' '.join(str(err).split())}", file=sys.stderr)
+            failed.append(case_dir.name)
+            continue
         _summarise(case_dir.name, dest, report)
+    if failed:
+        names = ", ".join(failed[:5]) + (", ..." if len(failed) > 5 else "")
+        print(
+            f"mira-scene reconstruct: {len(failed)} of {len(mine)} cases failed ({names})",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -173,6 +205,8 @@ def reconstruct(args, scene, case, dest: Path, predictor=None, segmenter=None) -
         predictor = build_predictor(args, scene, case)
     r = args.ccm_resolution or getattr(predictor, "ccm_resolution", 296)
     config = ReconstructionConfig(ccm_resolution=r, solver=args.solver)
+    if not getattr(args, "physics", True):
+        config = replace(config, physics=replace(config.physics, enabled=False))
     with replacing(dest) as tmp:
         if segmenter is not None:
             scene, seg = segment_into(args, segmenter, scene, tmp)
@@ -181,7 +215,7 @@ def reconstruct(args, scene, case, dest: Path, predictor=None, segmenter=None) -
         if segmenter is not None:  # the segment stage in report.json, before crop
             rec = replace(rec, stages={"segment": seg.report(), **rec.stages})
             rec = replace(rec, timings={"segment": seg.seconds, **rec.timings})
-        return write_outputs(tmp, scene, rec)
+        return write_outputs(tmp, scene, rec, floor=getattr(args, "floor", True))
 
 
 def build_predictor(args: argparse.Namespace, scene, case):
@@ -257,6 +291,9 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise ValueError(f"--depth-model {args.depth_model} needs --depth-weights DIR")
     if args.depth and args.depth_model:
         raise ValueError("give one depth source: --depth FILE or --depth-model, not both")
+    if args.depth_scale is not None and not args.depth and (args.depth_model or not args.image):
+        where = "--depth-model" if args.depth_model else "a case folder's depth (in metres)"
+        raise ValueError(f"--depth-scale applies to a --depth file only, not to {where}")
     if not (args.image or args.masks):
         if not args.case:
             raise ValueError("give a case folder (or a folder of them), or --image and --masks")
@@ -280,6 +317,10 @@ def _summarise(name: str, dest: Path, report: dict) -> None:
     if seg is not None:
         how = "loaded" if seg["cached"] else f"{seg['seconds']:.2f} s"
         print(f"{name}: segment ({seg['method']}): {seg['masks']} masks ({how}) -> {dest}/masks")
+    far = report.get("depth_far_pixels") or 0
+    if far:  # the count is in report.json too
+        what = "pixel" if far == 1 else "pixels"
+        print(f"{name}: {far} far depth {what} flagged invalid (beyond the scene's depth)")
     bad = [o for o in report["objects"] if o["status"] != "ok"]
     for o in bad:
         print(f"{name}: object {o['index']:03d} {o['status']}: {o['message']}", file=sys.stderr)

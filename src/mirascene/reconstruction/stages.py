@@ -98,7 +98,7 @@ def stage_keys(scene, config, fingerprint: str) -> dict[str, list[str]]:
     correspond = [digest("correspond", p, depth, config.correspondence) for p in paste]
     coupled = tuple(correspond) if config.solver == "joint" else ()  # the joint fit couples all
     align = [digest("align", c, config.solver, config.align, coupled) for c in correspond]
-    mesh = [digest("mesh", p, a, image) for p, a in zip(predict, align)]
+    mesh = [digest("mesh", p, a, image, depth) for p, a in zip(predict, align)]  # colours
     floor_mask = getattr(scene, "floor_mask", None)  # physics couples all objects
     floor_mask = None if floor_mask is None else digest(np.asarray(floor_mask, bool))
     scene_physics = digest(
