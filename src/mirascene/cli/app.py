@@ -21,7 +21,8 @@ light commands never import torch.
 
 Global options, before the command: ``-v`` / ``-vv`` (info / debug messages on stderr) and
 ``-q`` (errors only, no progress bars); progress bars are drawn only when stderr is a
-terminal (:mod:`mirascene.vis.progress`).
+terminal (:mod:`mirascene.vis.progress`): off a terminal, a command's ``--quiet`` (its
+"no progress bar") is set for it.
 
 An ``ImportError``, ``RuntimeError``, ``ValueError`` or ``OSError`` escaping a command ends
 with one line on stderr and exit status 1, Ctrl-C with ``mira-scene: interrupted`` and 130;
@@ -45,7 +46,7 @@ from mirascene.cli.arguments import (  # noqa: F401  (public names, kept importa
     positive_int,
     shard_arg,
 )
-from mirascene.vis.progress import configure_logging
+from mirascene.vis.progress import configure_logging, progress_enabled
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": (
@@ -137,6 +138,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser = build_parser([name] if name in COMMANDS else [])
         args = parser.parse_args(argv)
         configure_logging(args.log_verbose - args.log_quiet)
+        if getattr(args, "quiet", None) is False and not progress_enabled():
+            args.quiet = True  # a command's bars only on a terminal, and not under -q
         if args.command is None:
             parser.print_help()
             return 0

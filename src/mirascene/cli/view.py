@@ -37,7 +37,7 @@ def register(sub) -> None:
         "--camera",
         choices=("overview", "input"),
         default="overview",
-        help="start view: behind the input camera (overview), or through it (input)",
+        help="start view: above and beside the input camera (overview), or through it (input)",
     )
     p.set_defaults(run=run)
 

@@ -30,7 +30,7 @@ def configure_logging(verbosity: int = 0) -> int:
     logger = logging.getLogger(LOGGER)
     for h in [h for h in logger.handlers if h.get_name() == _HANDLER_NAME]:
         logger.removeHandler(h)
-    handler = logging.StreamHandler()  # sys.stderr at the time of each message
+    handler = _Stderr()
     handler.set_name(_HANDLER_NAME)
     fmt = "mira-scene: %(message)s" if level > logging.DEBUG else "%(name)s: %(message)s"
     handler.setFormatter(logging.Formatter(fmt))
@@ -38,6 +38,18 @@ def configure_logging(verbosity: int = 0) -> int:
     logger.setLevel(level)
     logger.propagate = False
     return level
+
+
+class _Stderr(logging.StreamHandler):
+    """A stream handler on ``sys.stderr`` as it is at the time of each message."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
 
 
 def progress_enabled(quiet: bool = False) -> bool:

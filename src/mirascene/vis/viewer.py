@@ -19,6 +19,8 @@ the error says how to install it.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import time
 from collections.abc import Callable
 from typing import Literal
@@ -58,7 +60,8 @@ class Viewer:
     ) -> None:
         viser = import_viser()
         self.view = view
-        self.server = viser.ViserServer(host=host, port=port, label=view.title, verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: the CLI prints the URL
+            self.server = viser.ViserServer(host=host, port=port, label=view.title, verbose=False)
         self.host = host
         self.meshes: dict[str, object] = {}
         self.gt: dict[str, object] = {}
@@ -105,7 +108,8 @@ class Viewer:
             time.sleep(3600)
 
     def close(self) -> None:
-        self.server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):  # "(viser) Server stopped"
+            self.server.stop()
 
     # scene parts
 
@@ -154,7 +158,7 @@ class Viewer:
                 "/camera",
                 fov=float(fov_y),
                 aspect=v.camera.width / v.camera.height,
-                scale=0.15 * radius,
+                scale=0.1 * radius,
                 image=v.image,
                 wxyz=(0.0, 1.0, 0.0, 0.0),  # OpenCV (+Z forward, +Y down) to OpenGL: pi about X
                 color=(60, 60, 60),
@@ -164,8 +168,8 @@ class Viewer:
         cam.up = (0.0, 1.0, 0.0)
         if start == "input":
             cam.position, cam.look_at = (0.0, 0.0, 0.0), (0.0, 0.0, -1.0)
-        else:  # behind and above the input camera, looking at the scene
-            cam.position = (0.25 * radius, 0.45 * radius, 0.5 * radius)
+        else:  # above and right of the scene, the input camera's frustum off its centre
+            cam.position = (0.45 * radius, 0.25 * radius, 0.2 * radius)
             cam.look_at = tuple(centre)
 
     def _add_floor(self, plane: np.ndarray) -> None:
