@@ -106,3 +106,16 @@ def test_a_real_command_draws_no_bar_into_a_pipe(tmp_path, capsys):
     assert cli.main([*argv, "--sources", "procedural", "--seed", "3"]) == 0
     err = capsys.readouterr().err
     assert "it/s" not in err and "view/s" not in err and "%|" not in err, err
+
+
+def test_reconstruct_shows_its_predict_bar_on_a_terminal(tmp_path, monkeypatch):
+    """The reconstruction's longest stage (predict, object by object) draws a bar on a
+    terminal and none into a pipe."""
+    argv = ["data", "scenes", "--out", str(tmp_path / "gen"), "--count", "1", "--preset", "tiny"]
+    assert cli.main([*argv, "--sources", "procedural", "--seed", "3"]) == 0
+    case = next((tmp_path / "gen" / "cases").iterdir())
+    for stderr, drawn in ((io.StringIO(), False), (Terminal(), True)):
+        monkeypatch.setattr(sys, "stderr", stderr)
+        out = ["--out", str(tmp_path / f"out{drawn}"), "--ccm-resolution", "32"]
+        assert cli.main(["reconstruct", str(case), "--oracle", *out]) == 0
+        assert ("predict" in stderr.getvalue()) == drawn, stderr.getvalue()

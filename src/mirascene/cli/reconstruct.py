@@ -165,7 +165,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"{root}: no case folders (input/scene.png) found")
     model = None if args.oracle else build_predictor(args, None, None)  # one for all cases
     failed, mine = [], list(args.shard.items(len(cases)))
-    for j in mine:
+    from mirascene.vis.progress import progress
+
+    for j in progress(mine, desc="cases", unit="case", quiet=len(mine) < 2):
         case_dir = cases[j]
         dest = out if len(cases) == 1 else out / case_dir.name
         try:

@@ -45,6 +45,7 @@ from mirascene.reconstruction.baselines import decoded_fit
 from mirascene.reconstruction.physics_stage import compute_physics, physics_result
 from mirascene.reconstruction.stages import StageCache, digest, plain_mesh, stage_keys
 from mirascene.reconstruction.types import ObjectPrediction, ReconstructedObject
+from mirascene.vis.progress import progress
 
 Solver = Literal["umeyama", "ransac", "irls", "joint"]
 """The align stage's solver: one per-object method of :func:`estimate_similarity`, or the joint
@@ -196,7 +197,13 @@ class Reconstructor:
         run = StageCache(self.cache_dir, keys, self.force)
         crops = run("crop", _each(lambda k: self._crop(scene, k)))
         # lazily, object by object: each prediction is cached as it finishes (a kill keeps them)
-        preds = run("predict", lambda ks: (self._predict(scene, crops, k) for k in ks))
+        preds = run(
+            "predict",
+            lambda ks: (
+                self._predict(scene, crops, k)
+                for k in progress(ks, desc="predict", unit="object", leave=False)
+            ),
+        )
         pasted = run("paste", _each(lambda k: _paste(preds[k], crops[k], scene, k)))
         pairs = run("correspond", lambda ks: self._correspond(pasted, scene, ks))
         fits = run("align", lambda ks: self._align(pairs, ks, preds))

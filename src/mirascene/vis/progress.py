@@ -60,8 +60,14 @@ def progress_enabled(quiet: bool = False) -> bool:
     return bool(not quiet and loud and isatty is not None and isatty())
 
 
-def progress(iterable: Iterable, desc: str | None = None, total: int | None = None, **kwargs):
-    """``tqdm(iterable, ...)``, drawn only when :func:`progress_enabled`."""
+def progress(
+    iterable: Iterable,
+    desc: str | None = None,
+    total: int | None = None,
+    quiet: bool = False,
+    **kwargs,
+):
+    """``tqdm(iterable, ...)``, drawn only when :func:`progress_enabled` ``(quiet)``."""
     from tqdm import tqdm
 
-    return tqdm(iterable, desc=desc, total=total, disable=not progress_enabled(), **kwargs)
+    return tqdm(iterable, desc=desc, total=total, disable=not progress_enabled(quiet), **kwargs)
