@@ -34,6 +34,7 @@ from pathlib import Path
 
 from mirascene.cli.arguments import positive_float, shard_arg
 from mirascene.config import Shard
+from mirascene.vis.tables import csv_number, strict_json
 
 LABELS = {"mesh_gt": "Mesh+GT", "ccm_gt": "CCM+GT", "ccm_mesh": "CCM+Mesh"}
 
@@ -104,9 +105,9 @@ def write_tables(out: Path, results, summary, thresholds) -> None:
                     if score is None
                     else [score.chamfer, *score.f_scores]
                 )
-                cells += [_num(v) for v in vals]
+                cells += [csv_number(v) for v in vals]
             points = "" if o.ccm_gt is None else o.ccm_gt.points
-            w.writerow([r.name, o.index, int(o.placed), _num(o.iou_2d), *cells, points])
+            w.writerow([r.name, o.index, int(o.placed), csv_number(o.iou_2d), *cells, points])
     write_text_atomic(out / "correspondence.csv", buf.getvalue())
     doc = {
         "settings": {"thresholds": list(thresholds)},
@@ -116,7 +117,7 @@ def write_tables(out: Path, results, summary, thresholds) -> None:
             for r in results
         ],
     }
-    write_text_atomic(out / "correspondence.json", json.dumps(_jsonable(doc), indent=1))
+    write_text_atomic(out / "correspondence.json", json.dumps(strict_json(doc), indent=1))
     write_text_atomic(out / "correspondence.md", markdown_table(results, summary, thresholds))
 
 
@@ -139,17 +140,3 @@ def markdown_table(results, summary, thresholds) -> str:
 
 def _cell(v: float) -> str:
     return "–" if v is None or not math.isfinite(v) else f"{v:.4f}"
-
-
-def _num(v) -> str:
-    return "" if v is None or not math.isfinite(v) else repr(float(v))
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj

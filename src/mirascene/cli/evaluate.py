@@ -49,6 +49,7 @@ from pathlib import Path
 
 from mirascene.cli.arguments import positive_float, positive_int, shard_arg
 from mirascene.config import Shard
+from mirascene.vis.tables import csv_number, strict_json
 
 COLUMNS = ("cd", "fscore", "emd", "iou_3d", "icp_rot", "iou_2d", "add_s")
 """The paper's column order (equal to ``mirascene.evaluate.protocol.METRICS``)."""
@@ -160,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     if not cases:
         raise ValueError(f"{args.gt}: no case folders (CASE/input/scene.png)")
     out = Path(args.out)
-    settings = _jsonable(asdict(config) | {"protocol": config.protocol})
+    settings = strict_json(asdict(config) | {"protocol": config.protocol})
     judged = []  # the scenes this run decides its exit status on
     if not args.collect:
         items = args.shard.items(len(cases))
@@ -168,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
         for j in bar:
             pred = _prediction(args, cases[j].name)
             result = evaluate_case(cases[j], pred["pred"], index=j, config=config)
-            record = {"settings": settings, **pred, "result": _jsonable(result.to_dict())}
+            record = {"settings": settings, **pred, "result": strict_json(result.to_dict())}
             write_text_atomic(out / "scenes" / f"{cases[j].name}.json", json.dumps(record))
             judged.append(result)
             bar.set_postfix(errors=sum(r.error is not None for r in judged))
@@ -271,15 +272,15 @@ def _write_tables(out: Path, results, summary, settings: dict, tau: float) -> No
     w.writerow(["scene", "index", "name", "placed", *COLUMNS, "alignment", "status", "occlusion"])
     for r in results:
         for o in r.objects:
-            values = [_num(getattr(o, c)) for c in COLUMNS]
+            values = [csv_number(getattr(o, c)) for c in COLUMNS]
             row = [r.name, o.index, o.name, int(o.placed), *values, o.alignment, o.status]
-            w.writerow([*row, _num(o.occlusion)])
+            w.writerow([*row, csv_number(o.occlusion)])
     scenes = io.StringIO()
     w = csv.writer(scenes, lineterminator="\n")
     w.writerow(["scene", "objects", "placed", *COLUMNS, "frame", "seconds", "error"])
     for r in results:
         means = r.means()
-        row = [r.name, len(r.objects), r.placed, *(_num(means[c]) for c in COLUMNS)]
+        row = [r.name, len(r.objects), r.placed, *(csv_number(means[c]) for c in COLUMNS)]
         w.writerow([*row, r.frame, f"{r.seconds:.2f}", r.error or ""])
     write_text_atomic(out / "objects.csv", objects.getvalue())
     write_text_atomic(out / "scenes.csv", scenes.getvalue())
@@ -291,7 +292,7 @@ def _write_tables(out: Path, results, summary, settings: dict, tau: float) -> No
         "occlusion": [asdict(b) for b in summarize_by_occlusion(results, COLUMNS)],
         "scenes": [r.to_dict() for r in results],
     }
-    write_text_atomic(out / "metrics.json", json.dumps(_jsonable(doc), indent=1))
+    write_text_atomic(out / "metrics.json", json.dumps(strict_json(doc), indent=1))
     md = markdown_table(results, summary, tau) + occlusion_table(results, tau)
     write_text_atomic(out / "metrics.md", md)
 
@@ -355,18 +356,3 @@ def format_metric(metric: str, value: float) -> str:
     if value is None or not math.isfinite(value):
         return "–"
     return f"{value:.2f}" if metric == "icp_rot" else f"{value:.4f}"
-
-
-def _num(value) -> str:
-    return "" if value is None or not math.isfinite(value) else repr(float(value))
-
-
-def _jsonable(obj):
-    """``obj`` with non-finite floats as None (strict JSON) and tuples as lists."""
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj

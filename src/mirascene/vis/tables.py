@@ -3,6 +3,7 @@ evaluation command."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 Column = tuple[str, str, str]
@@ -23,3 +24,19 @@ def markdown_table(rows: Sequence[Mapping], columns: Sequence[Column]) -> str:
 
 
 __all__ = ["Column", "markdown_table"]
+
+
+def csv_number(value) -> str:
+    """A CSV cell: ``repr(float(value))``, empty for None, NaN or infinity."""
+    return "" if value is None or not math.isfinite(value) else repr(float(value))
+
+
+def strict_json(obj):
+    """``obj`` with non-finite floats as None (strict JSON) and tuples as lists."""
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
