@@ -51,4 +51,5 @@ def boxes_scene():
         "valid": res.depth > 0,
         "masks": res.masks,
         "floor": (normal, offset),
+        "box": BOX,
     }

@@ -10,6 +10,7 @@ the field's docstring (see :func:`mirascene.config.field_docs`).
     mira-scene data scenes     scene-level views and case folders
     mira-scene data preview    a contact sheet of a data directory
     mira-scene evaluate        the paper's metrics of predicted scenes against case folders
+    mira-scene export          a reconstruction as MuJoCo MJCF / pybullet URDF files
     mira-scene reconstruct     image + masks + depth -> posed scene
     mira-scene train           the VAE, pre-training and fine-tuning (torchrun for several)
     mira-scene view            an interactive 3D viewer of a reconstruction or a case (viser)
@@ -68,6 +69,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": (
         "mirascene.cli.evaluate",
         "paper metrics (CD, FS, EMD, 3D-IoU, ICP-Rot, 2D-IoU, ADD-S) of predicted scenes",
+    ),
+    "export": (
+        "mirascene.cli.export",
+        "a reconstruction as a MuJoCo MJCF or pybullet URDF scene (floor, convex parts)",
     ),
     "reconstruct": (
         "mirascene.cli.reconstruct",

@@ -5,10 +5,12 @@ The simulators want gravity along ``-z``: the *floor frame* has the floor ``z = 
 (:func:`mirascene.physics.floor.floor_basis`) and ``c`` the floor's centre point.
 
 Each object becomes a :class:`Body`: its posed mesh in the floor frame relative to its centre of
-mass (the visual), convex collision parts (the convex hull when the solid fills at least
-``convex_share`` of it, else CoACD, Wei et al. SIGGRAPH 2022), a mass ``density x volume`` of
-its solid occupancy and the inertia tensor of that solid about its centre of mass (the voxels
-as point masses plus each voxel's own ``m h^2 / 6``).
+mass (the visual), convex collision parts (the convex hull when the object fills at least
+``CONVEX_SHARE`` of it, else CoACD, Wei et al. SIGGRAPH 2022), a mass ``density x volume`` and
+the inertia tensor about its centre of mass: those of the closed mesh (trimesh's exact
+integrals) when it is one watertight body, else (open, or overlapping bodies that the mesh
+integrals would count twice) of its filled voxelisation (the voxels as point masses
+plus each voxel's own ``m h^2 / 6``).
 """
 
 from __future__ import annotations
@@ -74,13 +76,31 @@ def fallback_floor(meshes: Sequence, poses: Sequence[Sim3]) -> Floor:
 
 
 def convex_parts(mesh, config: ExportConfig, solid_volume: float) -> list:
-    """Convex parts of a (floor-frame) ``trimesh.Trimesh``: its hull when the solid fills
-    ``CONVEX_SHARE`` of it, else CoACD's decomposition (at most ``max_convex_hulls`` parts)."""
-    import trimesh
-
+    """Convex parts of a (floor-frame) ``trimesh.Trimesh``: its hull when the object fills
+    ``CONVEX_SHARE`` of it; else, for a mesh of several bodies (a procedural asset's
+    primitives), each body's hull where the body is convex and CoACD's parts of the others;
+    else CoACD's decomposition of the mesh (at most ``max_convex_hulls`` parts per call)."""
     hull = mesh.convex_hull
     if hull.volume <= 0 or solid_volume >= CONVEX_SHARE * hull.volume:
         return [hull]
+    bodies = mesh.split(only_watertight=False) if mesh.body_count > 1 else [mesh]
+    if len(bodies) == 1:
+        return _coacd(mesh, config) or [hull]
+    out = []
+    for body in bodies:
+        h = body.convex_hull
+        if h.volume <= 0:
+            continue
+        convex = body.is_watertight and body.volume >= CONVEX_SHARE * h.volume
+        out.extend([h] if convex else _coacd(body, config) or [h])
+    return out or [hull]
+
+
+def _coacd(mesh, config: ExportConfig) -> list:
+    """CoACD's convex parts of one mesh (its manifold preprocessing only when it is not
+    closed); the parts with volume."""
+    import trimesh
+
     try:  # coacd's bundled libraries break a later `import open3d` (std::bad_cast): open3d first
         import open3d  # noqa: F401
     except ImportError:
@@ -92,6 +112,7 @@ def convex_parts(mesh, config: ExportConfig, solid_volume: float) -> list:
         coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
         threshold=config.coacd_threshold,
         max_convex_hull=config.max_convex_hulls,
+        preprocess_mode="off" if mesh.is_watertight else "auto",
         resolution=400,
         mcts_nodes=8,
         mcts_iterations=20,
@@ -99,7 +120,7 @@ def convex_parts(mesh, config: ExportConfig, solid_volume: float) -> list:
         seed=config.seed,
     )
     out = [trimesh.Trimesh(v, f, process=True).convex_hull for v, f in parts]
-    return [p for p in out if p.volume > 0] or [hull]
+    return [p for p in out if p.volume > 0]
 
 
 def make_body(
@@ -111,6 +132,23 @@ def make_body(
         to_floor.rotation @ pose.rotation,
         to_floor.apply(pose.translation),
     )
+    visual = mesh.copy()
+    visual.apply_transform(world.matrix)
+    if visual.body_count == 1 and visual.is_watertight and visual.volume > 0:  # exact integrals
+        volume = float(visual.volume)
+        mass = config.density * volume
+        com = np.asarray(visual.center_mass, dtype=np.float64)
+        inertia = np.asarray(visual.moment_inertia, dtype=np.float64) * config.density
+    else:
+        volume, mass, com, inertia = _voxel_mass(name, mesh, world, config.density, resolution)
+    visual.apply_translation(-com)
+    parts = convex_parts(visual, config, volume)
+    return Body(name, com, visual, tuple(parts), float(mass), inertia, float(volume))
+
+
+def _voxel_mass(name: str, mesh, world: Sim3, density: float, resolution: int):
+    """``(volume, mass, centre of mass, inertia)`` of the filled voxelisation of a mesh that is
+    not closed, the voxels as point masses plus each voxel's own ``m h^2 / 6``."""
     grid = voxelize(mesh, resolution, fill=True)
     idx = np.argwhere(grid)
     if len(idx) == 0:
@@ -118,16 +156,12 @@ def make_body(
     h = world.scale / resolution
     points = world.apply((idx + 0.5) / resolution - 0.5)
     volume = len(idx) * h**3
-    mass = config.density * volume
+    mass = density * volume
     com = points.mean(axis=0)
     r = points - com
     m = mass / len(points)
     inertia = m * (np.eye(3) * (r * r).sum() - r.T @ r) + np.eye(3) * mass * h * h / 6
-    visual = mesh.copy()
-    visual.apply_transform(world.matrix)
-    visual.apply_translation(-com)
-    parts = convex_parts(visual, config, volume)
-    return Body(name, com, visual, tuple(parts), float(mass), inertia, float(volume))
+    return float(volume), float(mass), com, inertia
 
 
 def sim_scene(

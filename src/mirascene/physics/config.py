@@ -97,7 +97,7 @@ class ExportConfig:
 
     density: float = 500.0
     """Density of every object in kg / m^3 (scene units taken as metres): mass = density x
-    volume of the solid occupancy."""
+    volume (of the closed mesh when it is one body, else of its filled voxels)."""
     max_convex_hulls: int = 8
     """Most convex parts per object from the convex decomposition (CoACD)."""
     coacd_threshold: float = 0.08

@@ -37,6 +37,8 @@ class Solid:
     """Occupied voxels over all ``N^3``: the canonical volume (the cube has volume 1)."""
     vertices: np.ndarray
     """``(V, 3)`` canonical mesh vertices (for exact lowest points)."""
+    faces: np.ndarray | None = None
+    """``(F, 3)`` the mesh's triangles (for exact gaps along a direction, :func:`ray_gap`)."""
 
     @property
     def resolution(self) -> int:
@@ -76,7 +78,8 @@ def make_solid(mesh, resolution: int, max_points: int = 6000, seed: int = 0) -> 
     surface = _centres(np.argwhere(grid & ~eroded), n, max_points, rng)
     interior = _centres(np.argwhere(grid), n, max(max_points // 2, 1), rng)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    return Solid(grid, grown, surface, interior, float(grid.mean()), vertices)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    return Solid(grid, grown, surface, interior, float(grid.mean()), vertices, faces)
 
 
 def _centres(idx: np.ndarray, n: int, most: int, rng: np.random.Generator) -> np.ndarray:
@@ -150,10 +153,42 @@ def first_change(
     return hi
 
 
+def ray_gap(a: Solid, pa: Sim3, b: Solid, pb: Sim3, direction: np.ndarray) -> float | None:
+    """How far posed mesh ``a`` moves along ``direction`` before its surface meets ``b``'s, by
+    casting rays from ``a``'s vertices and face centres along ``direction`` onto ``b`` and
+    from ``b``'s against it onto ``a`` (exact where the first contact is at one of those
+    points; None when no ray hits, or without faces)."""
+    import trimesh
+
+    if a.faces is None or b.faces is None or len(a.faces) == 0 or len(b.faces) == 0:
+        return None
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    best = np.inf
+    for src, ps, dst, pd, sign in ((a, pa, b, pb, 1.0), (b, pb, a, pa, -1.0)):
+        v = ps.apply(src.vertices)
+        origins = np.concatenate([v, v[src.faces].mean(axis=1)])
+        target = trimesh.Trimesh(pd.apply(dst.vertices), dst.faces, process=False)
+        dirs = np.tile(sign * d, (len(origins), 1))
+        hits, rays, _ = target.ray.intersects_location(origins, dirs, multiple_hits=False)
+        if len(rays):
+            best = min(best, float(((hits - origins[rays]) @ (sign * d)).min()))
+    return None if not np.isfinite(best) else max(best, 0.0)
+
+
 def _boxes_meet(a: Solid, pa: Sim3, b: Solid, pb: Sim3) -> bool:
     """Whether the camera-frame bounding spheres of the two canonical cubes meet."""
     ra, rb = 0.87 * pa.scale, 0.87 * pb.scale  # half-diagonal of the unit cube, sqrt(3) / 2
     return float(np.linalg.norm(pa.translation - pb.translation)) <= ra + rb
 
 
-__all__ = ["Solid", "first_change", "lowest", "make_solid", "moved", "overlap_volume", "separated"]
+__all__ = [
+    "Solid",
+    "first_change",
+    "lowest",
+    "make_solid",
+    "moved",
+    "overlap_volume",
+    "ray_gap",
+    "separated",
+]

@@ -15,7 +15,9 @@ the up direction fixed (:func:`mirascene.geometry.joint.fit_given_up`, rotation 
 and kept when the inliers' RMS residual grows by at most ``max_residual_increase`` of the fit's
 threshold; without correspondences it is rotated by the smallest rotation about its centre.
 Then it is moved along ``n`` by minus its gap: onto the floor exactly (``h_k = 0``), onto an
-object to within one voxel.
+object by the gap that rays cast along ``n`` between the two meshes measure
+(:func:`mirascene.physics.solids.ray_gap`; the voxel contact, up to two voxels short, where
+the rays find none that agrees with it).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from mirascene.geometry.joint import fit_given_up
 from mirascene.geometry.transforms import rotation_angle, rotation_between, rotation_z
 from mirascene.geometry.types import Sim3
 from mirascene.physics.config import SupportConfig
-from mirascene.physics.solids import Solid, first_change, lowest, moved, separated
+from mirascene.physics.solids import Solid, first_change, lowest, moved, ray_gap, separated
 from mirascene.physics.types import FLOOR, Floor, PhysicsObject
 
 _EZ = np.array([0.0, 0.0, 1.0])
@@ -132,15 +134,28 @@ def _support(k, pose, solids, poses, done, n, d, cfg, only: str | None = None):
         step = max(pose.scale / solid.resolution, 1e-6)
         if separated(solid, pose, solids[j], poses[j]):
             t = first_change(solid, pose, solids[j], poses[j], -n, tol, step)
-            gap = None if t is None else t
+            gap = None if t is None else _exact_gap(solid, pose, solids[j], poses[j], n, t, step)
         else:
             t = first_change(solid, pose, solids[j], poses[j], n, tol, step)
+            if t is not None:  # out by t: then down onto it by what the meshes leave
+                up = moved(pose, t * n)
+                t -= _exact_gap(solid, up, solids[j], poses[j], n, 0.0, step)
             gap = None if t is None else -t
         if gap is not None and (best[1] is None or gap < best[1]):
             best = (name, gap)
     if best[0] is None and only is None and h_floor < 0:
         return FLOOR, h_floor
     return best
+
+
+def _exact_gap(solid, pose, below, pose_below, n, t: float, step: float) -> float:
+    """The gap down onto ``below`` from the meshes (:func:`mirascene.physics.solids.ray_gap`)
+    where it agrees with the voxel contact ``t`` (which stops up to two voxels early, the
+    grown grid), else ``t``."""
+    exact = ray_gap(solid, pose, below, pose_below, -n)
+    if exact is None or not t - step <= exact <= t + 3 * step:
+        return t
+    return exact
 
 
 def _rms(pose: Sim3, src: np.ndarray, dst: np.ndarray) -> float:
