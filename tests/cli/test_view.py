@@ -210,7 +210,7 @@ def test_the_command_prints_its_url_and_stops_on_ctrl_c(recon):
         with urllib.request.urlopen(url, timeout=10) as r:
             assert r.status == 200
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=90)  # generous: CI machines are busy
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import threading
 import time
 from collections.abc import Callable
 from typing import Literal
@@ -107,9 +108,17 @@ class Viewer:
         while True:
             time.sleep(3600)
 
-    def close(self) -> None:
-        with contextlib.redirect_stdout(io.StringIO()):  # "(viser) Server stopped"
-            self.server.stop()
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop the server, waiting at most ``timeout`` seconds (viser's own thread is a daemon:
+        a stop that hangs on a busy machine cannot keep the process alive after that)."""
+
+        def stop() -> None:
+            with contextlib.redirect_stdout(io.StringIO()):  # "(viser) Server stopped"
+                self.server.stop()
+
+        worker = threading.Thread(target=stop, name="mirascene-viewer-stop", daemon=True)
+        worker.start()
+        worker.join(timeout)
 
     # scene parts
 
