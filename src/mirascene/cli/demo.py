@@ -108,7 +108,14 @@ def run(args: argparse.Namespace) -> int:
         )
     for r in demo.runs:
         print(f"\n{r.name} ({r.seconds:.1f} s): {r.out}/")
-        for f in ("scene.glb", "poses.json", "overlay.png", "novel.png", "report.json"):
+        for f in (
+            "scene.glb",
+            "poses.json",
+            "overlay.png",
+            "novel.png",
+            "report.json",
+            "report.html",
+        ):
             print(f"  {r.out / f}")
     print(f"\ndone in {demo.seconds:.1f} s")
     return 0
