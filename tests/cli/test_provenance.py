@@ -31,3 +31,21 @@ def test_a_different_setting_is_visible_in_the_report(files, model):
     assert a["ccm_resolution"] == 48 and b["ccm_resolution"] == 40
     rest = "ccm_resolution"
     assert {k: v for k, v in a.items() if k != rest} == {k: v for k, v in b.items() if k != rest}
+
+
+def test_stage_config_options_reach_the_resolved_config(files, model):
+    """``--align-*``, ``--correspondence-*`` and ``--physics-*`` come from the stage configs and
+    set exactly the fields they name."""
+    extra = ["--align-alpha", "0.05", "--physics-floor-threshold", "0.03"]
+    got = _run(files, *extra, "--correspondence-edge-relax-factors", "2", "3")["config"]
+    base = ReconstructionConfig(ccm_resolution=48)
+    physics = dataclasses.replace(
+        base.physics, floor=dataclasses.replace(base.physics.floor, threshold=0.03)
+    )
+    expected = dataclasses.replace(
+        base,
+        align=dataclasses.replace(base.align, alpha=0.05),
+        correspondence=dataclasses.replace(base.correspondence, edge_relax_factors=(2.0, 3.0)),
+        physics=physics,
+    )
+    assert got == json.loads(json.dumps(dataclasses.asdict(expected)))

@@ -48,8 +48,10 @@ from pathlib import Path
 import numpy as np
 
 from mirascene.cli.arguments import (
+    add_config_arguments,
     add_device_argument,
     check_sampling_arguments,
+    config_from_args,
     positive_float,
     positive_int,
     resolve_device,
@@ -143,7 +145,23 @@ def register(sub) -> None:
         action="store_false",
         help="skip stage physics (floor, support, overlaps): every pose as fitted, no floor",
     )
+    _add_stage_configs(p)
     p.set_defaults(run=run)
+
+
+def _add_stage_configs(p: argparse.ArgumentParser) -> None:
+    """The nested configs of ``ReconstructionConfig`` as option groups (``--correspondence-*``,
+    ``--align-*``, ``--physics-*``), each field's docstring its help; only what is given
+    overrides the defaults (:func:`mirascene.cli.arguments.config_from_args`)."""
+    from mirascene.geometry.config import AlignConfig, CorrespondenceConfig
+    from mirascene.physics.config import PhysicsConfig
+
+    for name, cls in (
+        ("correspondence", CorrespondenceConfig),
+        ("align", AlignConfig),
+        ("physics", PhysicsConfig),
+    ):
+        add_config_arguments(p, cls, f"stage settings: {name}", prefix=name + "__")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -206,7 +224,7 @@ def reconstruct(args, scene, case, dest: Path, predictor=None, segmenter=None) -
     if predictor is None:
         predictor = build_predictor(args, scene, case)
     r = args.ccm_resolution or getattr(predictor, "ccm_resolution", 296)
-    config = ReconstructionConfig(ccm_resolution=r, solver=args.solver)
+    config = config_from_args(ReconstructionConfig(ccm_resolution=r, solver=args.solver), args)
     if not getattr(args, "physics", True):
         config = replace(config, physics=replace(config.physics, enabled=False))
     with replacing(dest) as tmp:
