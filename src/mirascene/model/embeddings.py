@@ -91,6 +91,24 @@ def apply_rope(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.T
     return out.flatten(-2)
 
 
+def rope_pair_tables(cos: torch.Tensor, sin: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(cos, sin)`` of :func:`rope_tables` (each ``(L, hd / 2)``) -> ``(cos2, sin2)``, each
+    ``(L, hd)``, for :func:`apply_rope_pairs`: every entry repeated for both channels of its
+    pair, the sine negated on the pair's first channel."""
+    cos2 = cos.repeat_interleave(2, dim=-1)
+    sin2 = torch.stack([-sin, sin], dim=-1).flatten(-2)
+    return cos2, sin2
+
+
+def apply_rope_pairs(x: torch.Tensor, cos2: torch.Tensor, sin2: torch.Tensor) -> torch.Tensor:
+    """:func:`apply_rope` with the tables of :func:`rope_pair_tables`, in two fused elementwise
+    ops instead of four products and a stack: ``x cos2 + swap(x) sin2`` where ``swap`` exchanges
+    the channels of every pair (``swap(x)_{2i} = x_{2i+1}``, ``swap(x)_{2i+1} = x_{2i}``). Equal
+    to :func:`apply_rope` up to float rounding."""
+    swapped = x.unflatten(-1, (-1, 2)).flip(-1).flatten(-2)
+    return torch.addcmul(x * cos2.to(x.dtype), swapped, sin2.to(x.dtype))
+
+
 def grid_positions(*sides: int, device: torch.device | str | None = None) -> torch.Tensor:
     """``(prod(sides), len(sides))`` integer positions of a grid in C order (last axis fastest)."""
     axes = [torch.arange(s, dtype=torch.float32, device=device) for s in sides]
@@ -136,10 +154,12 @@ def unpatchify(tokens: torch.Tensor, patch: int, grid: tuple[int, ...]) -> torch
 __all__ = [
     "TimestepEmbedding",
     "apply_rope",
+    "apply_rope_pairs",
     "grid_positions",
     "layout_plane_positions",
     "patchify",
     "rope_axis_dims",
+    "rope_pair_tables",
     "rope_tables",
     "sincos_embedding",
     "unpatchify",

@@ -37,10 +37,11 @@ from mirascene.model.checkpoint import load_pretrained, save_pretrained
 from mirascene.model.config import ModelConfig
 from mirascene.model.embeddings import (
     TimestepEmbedding,
-    apply_rope,
+    apply_rope_pairs,
     grid_positions,
     layout_plane_positions,
     patchify,
+    rope_pair_tables,
     rope_tables,
     sincos_embedding,
     unpatchify,
@@ -89,8 +90,8 @@ class HeadRMSNorm(nn.Module):
         self.gain = nn.Parameter(torch.ones(heads, 1, head_dim))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x32 = x.float()
-        x32 = x32 * torch.rsqrt(x32.pow(2).mean(-1, keepdim=True) + 1e-6)
+        # x * rsqrt(mean(x^2) + eps), in float32: one fused kernel (F.rms_norm)
+        x32 = F.rms_norm(x.float(), x.shape[-1:], eps=1e-6)
         return (x32 * self.gain.float()).to(x.dtype)
 
 
@@ -105,7 +106,8 @@ def _merge_heads(x: torch.Tensor) -> torch.Tensor:
 
 
 def _modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
-    return F.layer_norm(x, x.shape[-1:], eps=1e-6) * (1 + scale) + shift
+    """``LayerNorm(x) (1 + scale) + shift`` (one fused multiply-add)."""
+    return torch.addcmul(shift, F.layer_norm(x, x.shape[-1:], eps=1e-6), 1 + scale)
 
 
 class Expert(nn.Module):
@@ -158,32 +160,34 @@ class MoTBlock(nn.Module):
         )
 
     def forward(self, xg, xl, temb, cond: Conditions, rope=None):
-        """``xg (B, N_g, W)``, ``xl (B, N_l, W)``, ``temb (B, W)``; ``rope``: ``(cos, sin)`` of
-        ``[geometry; layout]``, each ``(N_g + N_l, hd / 2)``, or ``None``. Returns both streams."""
+        """``xg (B, N_g, W)``, ``xl (B, N_l, W)``, ``temb (B, W)``; ``rope``: ``(cos2, sin2)``
+        of ``[geometry; layout]`` (:func:`~mirascene.model.embeddings.rope_pair_tables`), each
+        ``(N_g + N_l, hd)``, or ``None``. Returns both streams."""
         g, lay = self.geometry, self.layout
         mg = g.modulation(temb)[:, None].chunk(6, dim=-1)
         ml = lay.modulation(temb)[:, None].chunk(6, dim=-1)
         qg, kg, vg = g.qkv_heads(_modulate(xg, mg[0], mg[1]))
         ql, kl, vl = lay.qkv_heads(_modulate(xl, ml[0], ml[1]))
         ng = xg.shape[1]
-        if rope is not None:
-            cos, sin = rope
-            qg, kg = apply_rope(qg, cos[:ng], sin[:ng]), apply_rope(kg, cos[:ng], sin[:ng])
-            ql, kl = apply_rope(ql, cos[ng:], sin[ng:]), apply_rope(kl, cos[ng:], sin[ng:])
-        if self.joint:
-            o = F.scaled_dot_product_attention(
-                torch.cat([qg, ql], 2), torch.cat([kg, kl], 2), torch.cat([vg, vl], 2)
-            )
+        if self.joint:  # RoPE is elementwise: rotate the joint sequence in one pass
+            q, k = torch.cat([qg, ql], 2), torch.cat([kg, kl], 2)
+            if rope is not None:
+                q, k = apply_rope_pairs(q, *rope), apply_rope_pairs(k, *rope)
+            o = F.scaled_dot_product_attention(q, k, torch.cat([vg, vl], 2))
             og, ol = o[:, :, :ng], o[:, :, ng:]
         else:
+            if rope is not None:
+                cos, sin = rope
+                qg, kg = (apply_rope_pairs(x, cos[:ng], sin[:ng]) for x in (qg, kg))
+                ql, kl = (apply_rope_pairs(x, cos[ng:], sin[ng:]) for x in (ql, kl))
             og = F.scaled_dot_product_attention(qg, kg, vg)
             ol = F.scaled_dot_product_attention(ql, kl, vl)
-        xg = xg + mg[2] * g.out(_merge_heads(og))
-        xl = xl + ml[2] * lay.out(_merge_heads(ol))
+        xg = torch.addcmul(xg, mg[2], g.out(_merge_heads(og)))  # gated residuals, fused
+        xl = torch.addcmul(xl, ml[2], lay.out(_merge_heads(ol)))
         xg = xg + g.cross(xg, cond.geometry)
         xl = xl + lay.cross(xl, cond.layout)
-        xg = xg + mg[5] * g.mlp(_modulate(xg, mg[3], mg[4]))
-        xl = xl + ml[5] * lay.mlp(_modulate(xl, ml[3], ml[4]))
+        xg = torch.addcmul(xg, mg[5], g.mlp(_modulate(xg, mg[3], mg[4])))
+        xl = torch.addcmul(xl, ml[5], lay.mlp(_modulate(xl, ml[3], ml[4])))
         return xg, xl
 
 
@@ -208,6 +212,7 @@ class MoTTransformer(nn.Module):
         self.blocks = nn.ModuleList(MoTBlock(config, cond_dim) for _ in range(t.depth))
         self.geometry_out = nn.Linear(t.width, token_in)
         self.gradient_checkpointing = False  # recompute blocks in backward (saves memory)
+        self._compiled_blocks: list[nn.Module] | None = None  # compile_blocks()
         self._init_weights()
 
         pos = self.token_positions()
@@ -219,6 +224,9 @@ class MoTTransformer(nn.Module):
             cos, sin = rope_tables(torch.cat([pos.geometry, lay]), t.head_dim, t.rope_theta)
         self.register_buffer("rope_cos", cos, persistent=False)
         self.register_buffer("rope_sin", sin, persistent=False)
+        pairs = rope_pair_tables(cos, sin) if rope else (None, None)  # what the blocks read
+        self.register_buffer("rope_cos2", pairs[0], persistent=False)
+        self.register_buffer("rope_sin2", pairs[1], persistent=False)
         geometry_pe = None if rope else sincos_embedding(pos.geometry, t.width, t.rope_theta)
         if not t.shared_pe:  # a plain embedding of the layout's own grid
             layout_pe = sincos_embedding(native, t.width, t.rope_theta)
@@ -251,6 +259,12 @@ class MoTTransformer(nn.Module):
         )
         return TokenPositions(geometry, layout)
 
+    def compile_blocks(self, **options) -> None:
+        """Run the blocks through ``torch.compile(block, **options)`` whenever gradients are
+        enabled (training steps); without gradients (validation, sampling) they stay eager, so
+        inference never waits for a compile. Parameters and ``state_dict`` are untouched."""
+        self._compiled_blocks = [torch.compile(block, **options) for block in self.blocks]
+
     @property
     def num_tokens(self) -> tuple[int, int]:
         """``(N_g, N_l)``."""
@@ -268,8 +282,11 @@ class MoTTransformer(nn.Module):
             xg = xg + self.geometry_pe.to(xg.dtype)
         if self.layout_pe is not None:
             xl = xl + self.layout_pe.to(xl.dtype)
-        rope = None if self.rope_cos is None else (self.rope_cos, self.rope_sin)
-        for block in self.blocks:
+        rope = None if self.rope_cos2 is None else (self.rope_cos2, self.rope_sin2)
+        blocks = self.blocks
+        if self._compiled_blocks is not None and torch.is_grad_enabled():
+            blocks = self._compiled_blocks
+        for block in blocks:
             if self.gradient_checkpointing and torch.is_grad_enabled():
                 xg, xl = checkpoint(block, xg, xl, temb, cond, rope, use_reentrant=False)
             else:

@@ -72,6 +72,13 @@ class TrainConfig:
     encodes every batch at every step (same batches, same losses, slower)."""
     fused_optimizer: bool = True
     """AdamW's fused kernel (one call for all parameters) instead of its per-parameter loop."""
+    compile_blocks: bool = False
+    """``torch.compile`` the co-generation transformer's blocks for the training steps (one
+    compiled graph serves every block; validation and sampling stay eager). Same computation,
+    its elementwise ops fused: losses agree with the eager run to float rounding; about 10-14%
+    more samples/s for ``tiny`` on CPU (docs/training-notes.md, experiment 4). Compiling costs
+    1.5-3 minutes once per process on a shared two-core machine (seconds with inductor's cache
+    warm), so it pays on runs of hundreds of steps, not on smoke tests (ignored by ``vae``)."""
     seed: int = 0
     """Seed of the initial weights, the data order and every noise draw."""
 

@@ -224,6 +224,8 @@ def train(
                 model, weights if weights.is_file() else Path(init) / ckpt.WEIGHTS
             )
         model.to(world.device)
+        if config.compile_blocks and vae is not None:  # training steps only; see TrainConfig
+            model.transformer.compile_blocks()
         memory = None
         if config.preload:
             memory = Preloaded(
