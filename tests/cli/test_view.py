@@ -196,6 +196,9 @@ def test_the_command_prints_its_url_and_stops_on_ctrl_c(recon):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # as from a terminal: a test run started in the background (nohup ... &) hands its
+        # children SIGINT ignored, and Python then installs no Ctrl-C handler
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")))
@@ -210,7 +213,7 @@ def test_the_command_prints_its_url_and_stops_on_ctrl_c(recon):
         with urllib.request.urlopen(url, timeout=10) as r:
             assert r.status == 200
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=90)  # generous: CI machines are busy
+        _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
