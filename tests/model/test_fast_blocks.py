@@ -78,20 +78,6 @@ def reference_block(self, xg, xl, temb, cond, rope=None):
     return xg, xl
 
 
-def _batch(config, b: int, seed: int) -> dict:
-    g = torch.Generator().manual_seed(seed)
-    r, h = config.layout.ccm_resolution, config.encoder.image_size
-    return {
-        "image": torch.rand(b, 3, h, h, generator=g),
-        "mask": (torch.rand(b, 1, h, h, generator=g) > 0.5).float(),
-        "crop_image": torch.rand(b, 3, r, r, generator=g),
-        "crop_mask": (torch.rand(b, 1, r, r, generator=g) > 0.5).float(),
-        "ccm": torch.rand(b, 3, r, r, generator=g) - 0.5,
-        "ccm_valid": torch.rand(b, 1, r, r, generator=g) > 0.4,
-        "crop_pcm": torch.randn(b, 3, r, r, generator=g),
-    }
-
-
 def _loss_and_grads(model, batch, latent):
     model.zero_grad(set_to_none=True)
     loss = flow_loss(model, batch, latent, model.config.flow, torch.Generator().manual_seed(7))
@@ -103,7 +89,7 @@ def _loss_and_grads(model, batch, latent):
 @pytest.mark.parametrize(
     "transformer", [{}, {"position_embedding": "rope"}, {"joint_attention": False}]
 )
-def test_fast_blocks_give_the_reference_loss_and_gradients(monkeypatch, transformer):
+def test_fast_blocks_give_the_reference_loss_and_gradients(monkeypatch, batch, transformer):
     cfg = tiny("ccm")
     cfg = dataclasses.replace(cfg, transformer=dataclasses.replace(cfg.transformer, **transformer))
     torch.manual_seed(0)
@@ -112,11 +98,11 @@ def test_fast_blocks_give_the_reference_loss_and_gradients(monkeypatch, transfor
     with torch.no_grad():
         for p in model.parameters():
             p.add_(torch.randn(p.shape, generator=g) * 0.05)
-    batch = _batch(cfg, 3, seed=2)
+    data = batch(cfg, 3, seed=2)  # tests/model/conftest.py's make_batch
     latent = torch.randn(model.geometry_shape(3), generator=g)
-    fast_loss, fast = _loss_and_grads(model, batch, latent)
+    fast_loss, fast = _loss_and_grads(model, data, latent)
     monkeypatch.setattr(MoTBlock, "forward", reference_block)
-    ref_loss, ref = _loss_and_grads(model, batch, latent)
+    ref_loss, ref = _loss_and_grads(model, data, latent)
     torch.testing.assert_close(fast_loss, ref_loss, atol=1e-6, rtol=1e-6)
     assert set(fast) == set(ref) and len(ref) == len(list(model.parameters()))
     for name, want in ref.items():
@@ -139,7 +125,7 @@ def test_pair_table_rope_is_the_rotation():
     torch.testing.assert_close(pairs, x.unflatten(-1, (-1, 2)).norm(dim=-1), atol=1e-5, rtol=0)
 
 
-def test_compiled_blocks_run_the_training_steps_only():
+def test_compiled_blocks_run_the_training_steps_only(batch):
     """``compile_blocks`` (traced by dynamo; the ``eager`` backend keeps the test fast) gives the
     eager loss, and inference without gradients never enters the compiled blocks."""
     from torch._dynamo.utils import counters
@@ -147,17 +133,17 @@ def test_compiled_blocks_run_the_training_steps_only():
     cfg = tiny("ccm")
     torch.manual_seed(0)
     model = CoGenModel(cfg).train()
-    batch = _batch(cfg, 2, seed=3)
+    data = batch(cfg, 2, seed=3)
     latent = torch.randn(model.geometry_shape(2), generator=torch.Generator().manual_seed(4))
-    want, _ = _loss_and_grads(model, batch, latent)
+    want, _ = _loss_and_grads(model, data, latent)
     torch._dynamo.reset()
     counters.clear()
     model.transformer.compile_blocks(backend="eager")
     with torch.no_grad():
-        cond = model.encode_conditions(batch)
-        model(latent, model.layout.encode_target(batch), torch.rand(2), cond)
+        cond = model.encode_conditions(data)
+        model(latent, model.layout.encode_target(data), torch.rand(2), cond)
     assert counters["stats"]["calls_captured"] == 0
-    got, grads = _loss_and_grads(model, batch, latent)
+    got, grads = _loss_and_grads(model, data, latent)
     assert counters["stats"]["calls_captured"] > 0
     torch.testing.assert_close(got, want, atol=1e-6, rtol=1e-6)
     assert set(grads) == {n for n, p in model.named_parameters() if p.requires_grad}
