@@ -15,14 +15,13 @@ from scipy.spatial.transform import Rotation
 from test_predict import _perturbed as perturbed
 from test_predict import micro
 
-from mirascene.depth import DepthMap, make_camera
-from mirascene.geometry.crop import crop_image, crop_object
+from mirascene.geometry.crop import crop_image
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
 from mirascene.reconstruction import predict as predict_module
 from mirascene.reconstruction.baselines import DECODED
 from mirascene.reconstruction.outputs import write_reconstruction
-from mirascene.reconstruction.pipeline import ReconstructionConfig, Reconstructor, SceneInput
+from mirascene.reconstruction.pipeline import ReconstructionConfig, Reconstructor
 from mirascene.reconstruction.predict import load_checkpoint, load_predictor
 
 H = W = 48
@@ -42,18 +41,6 @@ def checkpoint(request, tmp_path_factory):
     perturbed(CoGenModel(cfg), 1).save_pretrained(root)
     perturbed(SparseStructureVAE(cfg.vae), 2).save_pretrained(root / "vae")
     return root
-
-
-def scene_and_crop():
-    """One object in front of a tilted plane."""
-    rng = np.random.default_rng(0)
-    image = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
-    mask = np.zeros((H, W), bool)
-    mask[12:36, 10:34] = True
-    depth = (1.5 + np.linspace(0.0, 0.6, W, dtype=np.float32))[None].repeat(H, 0)
-    camera = make_camera(W, H, fov_deg=60)
-    scene = SceneInput(image, mask[None], DepthMap(depth, depth > 0, camera, "test"))
-    return scene, crop_object(image, mask, 32, 1.2)
 
 
 def recording(monkeypatch):
@@ -94,11 +81,13 @@ def decode_independently(kind: str, model, layout: torch.Tensor):
     return umeyama_reference(centres, x * lc.scene_scale)
 
 
-def test_pose_is_the_decoded_layout_and_the_cue_is_the_point_map(checkpoint, monkeypatch):
+def test_pose_is_the_decoded_layout_and_the_cue_is_the_point_map(
+    checkpoint, monkeypatch, one_object_scene
+):
     model, vae = load_checkpoint(checkpoint)
     kind = model.config.layout.kind
     calls = recording(monkeypatch)
-    scene, crop = scene_and_crop()
+    scene, crop = one_object_scene
     pred = load_predictor(checkpoint, seed=4, device="cpu")(scene, crop, 0)
     ((cond, out),) = calls
 
@@ -132,8 +121,8 @@ def test_pose_is_the_decoded_layout_and_the_cue_is_the_point_map(checkpoint, mon
     assert (flat.layout - expected.layout).abs().max() > 1e-4  # and the cue matters
 
 
-def test_the_align_stage_takes_the_decoded_pose(checkpoint, tmp_path):
-    scene, crop = scene_and_crop()
+def test_the_align_stage_takes_the_decoded_pose(checkpoint, tmp_path, one_object_scene):
+    scene, crop = one_object_scene
     predictor = load_predictor(checkpoint, seed=4, device="cpu")
     pose = predictor(scene, crop, 0).pose
     config = ReconstructionConfig(ccm_resolution=32, solver="irls")  # the solver is not used

@@ -16,11 +16,8 @@ from test_predict import _perturbed as perturbed
 from test_predict import micro  # the shrunk tiny config and seeded noise of those tests
 
 from mirascene.config import MAX_SAMPLING_STEPS, MAX_SEED
-from mirascene.depth import DepthMap, make_camera
-from mirascene.geometry.crop import crop_object
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
-from mirascene.reconstruction.pipeline import SceneInput
 from mirascene.reconstruction.predict import (
     SamplingConfig,
     load_checkpoint,
@@ -55,21 +52,9 @@ def checkpoints(tmp_path_factory):
     }
 
 
-def twin_scene():
-    """Two objects with the same mask (so the same crop) in front of a tilted plane."""
-    rng = np.random.default_rng(0)
-    image = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
-    mask = np.zeros((H, W), bool)
-    mask[12:36, 10:34] = True
-    depth = (1.5 + np.linspace(0.0, 0.6, W, dtype=np.float32))[None].repeat(H, 0)
-    camera = make_camera(W, H, fov_deg=60)
-    scene = SceneInput(image, np.stack([mask, mask]), DepthMap(depth, depth > 0, camera, "test"))
-    return scene, crop_object(image, mask, 32, 1.2)
-
-
-def test_each_object_is_sampled_with_its_own_noise(checkpoints):
+def test_each_object_is_sampled_with_its_own_noise(checkpoints, twin_scene):
     p = load_predictor(checkpoints["a"], seed=5, device="cpu")
-    scene, crop = twin_scene()
+    scene, crop = twin_scene
     first, second = p(scene, crop, 0), p(scene, crop, 1)
     np.testing.assert_array_equal(first.ccm_valid, second.ccm_valid)  # the same inputs ...
     assert np.abs(first.ccm - second.ccm).max() > 1e-3  # ... other noise, another sample
@@ -78,7 +63,7 @@ def test_each_object_is_sampled_with_its_own_noise(checkpoints):
     np.testing.assert_array_equal(again.occupancy, second.occupancy)
 
 
-def test_the_fingerprint_follows_the_weights_not_the_folder(checkpoints):
+def test_the_fingerprint_follows_the_weights_not_the_folder(checkpoints, twin_scene):
     prints = {
         n: load_predictor(path, device="cpu").fingerprint() for n, path in checkpoints.items()
     }
@@ -87,7 +72,7 @@ def test_the_fingerprint_follows_the_weights_not_the_folder(checkpoints):
     assert prints["c"] != prints["a"]  # the same model, another VAE
     assert prints["b"] != prints["c"]
     # and the weights do change the predictions the fingerprint stands for
-    scene, crop = twin_scene()
+    scene, crop = twin_scene
     ccm = {n: load_predictor(checkpoints[n], device="cpu")(scene, crop, 0).ccm for n in "ab"}
     assert np.abs(ccm["a"] - ccm["b"]).max() > 1e-3
 
@@ -122,8 +107,8 @@ def test_object_seeds_hash_the_run_seed_and_the_index():
     assert all(0 <= object_seed(s, k) < 2**64 for s, k in [(0, 0), (MAX_SEED, 10**6)])
 
 
-def test_run_0_object_1_is_not_run_1_object_0(checkpoints):
-    scene, crop = twin_scene()  # two objects with the same crop: only the seeds differ
+def test_run_0_object_1_is_not_run_1_object_0(checkpoints, twin_scene):
+    scene, crop = twin_scene  # two objects with the same crop: only the seeds differ
     run0 = load_predictor(checkpoints["a"], seed=0, device="cpu")(scene, crop, 1)
     run1 = load_predictor(checkpoints["a"], seed=1, device="cpu")(scene, crop, 0)
     assert np.abs(run0.ccm - run1.ccm).max() > 1e-3
