@@ -9,6 +9,7 @@ from mirascene.assets.types import PosedObject
 from mirascene.data.layout import compose
 from mirascene.geometry.transforms import rotation_z
 from mirascene.geometry.types import PinholeCamera, Sim3
+from mirascene.physics import PhysicsObject, physics_preset, run_physics
 from mirascene.render import ground_plane, render
 from mirascene.render.environment import level_camera_pose
 
@@ -53,3 +54,13 @@ def boxes_scene():
         "floor": (normal, offset),
         "box": BOX,
     }
+
+
+@pytest.fixture(scope="module")
+def settled(boxes_scene):
+    """The physics stage (``tiny`` preset) run on :func:`boxes_scene`: a ``PhysicsResult``."""
+    s = boxes_scene
+    objects = [PhysicsObject(m, p) for m, p in zip(s["meshes"], s["poses"])]
+    return run_physics(
+        s["pcm"], s["valid"], s["masks"], s["camera"].intrinsics, objects, physics_preset("tiny")
+    )

@@ -10,7 +10,7 @@ import pybullet
 import pytest
 import trimesh
 
-from mirascene.physics import PhysicsObject, export_preset, physics_preset, run_physics
+from mirascene.physics import export_preset
 from mirascene.physics.collision import convex_parts, sim_scene
 from mirascene.physics.mjcf import write_mjcf
 from mirascene.physics.simulate import simulate_mjcf, simulate_urdf
@@ -20,15 +20,6 @@ BOX = 0.4
 """The boxes' side (conftest.BOX; the fixture's ``box`` is checked against it)."""
 
 
-@pytest.fixture(scope="module")
-def stage(boxes_scene):
-    s = boxes_scene
-    objects = [PhysicsObject(m, p) for m, p in zip(s["meshes"], s["poses"])]
-    return run_physics(
-        s["pcm"], s["valid"], s["masks"], s["camera"].intrinsics, objects, physics_preset("tiny")
-    )
-
-
 def _export(folder, scene_dict, poses, floor):
     names = [f"object_{k:03d}" for k in range(len(poses))]
     sim = sim_scene(names, scene_dict["meshes"], poses, floor, export_preset("tiny"))
@@ -36,9 +27,9 @@ def _export(folder, scene_dict, poses, floor):
 
 
 @pytest.fixture(scope="module")
-def exported(stage, boxes_scene, tmp_path_factory):
+def exported(settled, boxes_scene, tmp_path_factory):
     folder = tmp_path_factory.mktemp("after")
-    return _export(folder, boxes_scene, [a.adjusted for a in stage.adjustments], stage.floor)
+    return _export(folder, boxes_scene, [a.adjusted for a in settled.adjustments], settled.floor)
 
 
 def test_the_files_load(exported, boxes_scene):
@@ -77,9 +68,9 @@ def test_the_adjusted_scene_stays_still(exported, engine):
     assert drift.max_translation < 0.01 and drift.max_rotation_deg < 2.0, drift
 
 
-def test_the_fitted_scene_does_not(boxes_scene, stage, tmp_path):
+def test_the_fitted_scene_does_not(boxes_scene, settled, tmp_path):
     """The sunk box is pushed out of the floor: the test above is not vacuous."""
-    _, xml, _ = _export(tmp_path, boxes_scene, boxes_scene["poses"], stage.floor)
+    _, xml, _ = _export(tmp_path, boxes_scene, boxes_scene["poses"], settled.floor)
     assert simulate_mjcf(xml, 2.0).max_translation > 0.01
 
 

@@ -13,15 +13,6 @@ from mirascene.physics import PhysicsObject, physics_preset, run_physics
 from mirascene.physics.types import FLOOR
 
 
-@pytest.fixture(scope="module")
-def result(boxes_scene):
-    s = boxes_scene
-    objects = [PhysicsObject(m, p) for m, p in zip(s["meshes"], s["poses"])]
-    return run_physics(
-        s["pcm"], s["valid"], s["masks"], s["camera"].intrinsics, objects, physics_preset("tiny")
-    )
-
-
 def _posed(mesh, pose):
     out = mesh.copy()
     out.apply_transform(pose.matrix)
@@ -54,43 +45,43 @@ def test_the_sunk_and_overlapping_boxes_need_fixing(boxes_scene):
     assert _overlap_share(meshes[1], meshes[2]) > 0.05  # 3 cm of 40 cm: 7.5 %
 
 
-def test_the_floor_is_the_scene_floor(result, boxes_scene):
+def test_the_floor_is_the_scene_floor(settled, boxes_scene):
     n, d = boxes_scene["floor"]
-    f = result.floor
+    f = settled.floor
     assert f.ok and f.source == "pixels"
     assert np.degrees(np.arccos(np.clip(np.dot(f.normal, n), -1, 1))) < 0.1
     assert abs(f.offset - d) < 1e-3
 
 
-def test_every_box_rests_on_the_floor(result, boxes_scene):
+def test_every_box_rests_on_the_floor(settled, boxes_scene):
     """Lowest vertex on the true floor to 1 mm, upright (box +Z along the normal)."""
     s = boxes_scene
     n, d = s["floor"]
-    for a, mesh in zip(result.adjustments, s["meshes"]):
+    for a, mesh in zip(settled.adjustments, s["meshes"]):
         assert a.status == "adjusted" and a.support == FLOOR
         v = _posed(mesh, a.adjusted).vertices
         assert abs(float((v @ n + d).min())) < 1e-3
         assert a.adjusted.rotation[:, 2] @ n > np.cos(np.radians(0.1))
-    assert result.adjustments[0].gap == pytest.approx(-0.02, abs=1e-3)
+    assert settled.adjustments[0].gap == pytest.approx(-0.02, abs=1e-3)
 
 
-def test_no_pair_overlaps(result, boxes_scene):
+def test_no_pair_overlaps(settled, boxes_scene):
     """Overlap volume below 0.1 % of the smaller box for every pair, by sampling."""
-    meshes = [_posed(m, a.adjusted) for m, a in zip(boxes_scene["meshes"], result.adjustments)]
+    meshes = [_posed(m, a.adjusted) for m, a in zip(boxes_scene["meshes"], settled.adjustments)]
     for i in range(len(meshes)):
         for j in range(i + 1, len(meshes)):
             assert _overlap_share(meshes[i], meshes[j]) < 1e-3, (i, j)
-    assert max(a.overlap_after for a in result.adjustments) < 1e-3
+    assert max(a.overlap_after for a in settled.adjustments) < 1e-3
 
 
-def test_visible_pixels_move_less_than_a_pixel(result, boxes_scene):
+def test_visible_pixels_move_less_than_a_pixel(settled, boxes_scene):
     """The mask pixels (3 px or more from another object's mask), moved with their object from
     the fitted to the adjusted pose, land within 1 px of where the image shows them; the
     stage's own report agrees."""
     s = boxes_scene
     K = s["camera"].intrinsics
     masks = np.asarray(s["masks"], bool)
-    for k, a in enumerate(result.adjustments):
+    for k, a in enumerate(settled.adjustments):
         others = masks[np.arange(len(masks)) != k].any(axis=0)
         far = ndimage.distance_transform_edt(~others) >= 3
         keep = masks[k] & s["valid"] & far
