@@ -24,3 +24,18 @@ def single_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="session")
+def generated_case(tmp_path_factory):
+    """One generated case folder shared by the whole run (tiny data preset, 128 px, procedural
+    objects, seed 3); read it, never write into it (copy it first)."""
+    from mirascene.assets import AssetLibrary
+    from mirascene.data.config import data_preset
+    from mirascene.data.generate import generate
+    from mirascene.formats.cases import find_cases
+
+    out = tmp_path_factory.mktemp("generated_case")
+    library = AssetLibrary(sources=("procedural",))
+    generate("scenes", out, 1, data_preset("tiny"), library, seed=3, progress=False)
+    return find_cases(out / "cases")[0]

@@ -10,22 +10,15 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mirascene.assets import AssetLibrary
-from mirascene.data.config import data_preset
-from mirascene.data.generate import generate
 from mirascene.depth import load_case_depth
-from mirascene.formats.cases import find_cases, read_case
+from mirascene.formats.cases import read_case
 from mirascene.reconstruction.pipeline import OraclePredictor
 
 
 @pytest.fixture(scope="module")
-def source(tmp_path_factory):
-    """A generated one-scene case: its folder, the case and its depth."""
-    out = tmp_path_factory.mktemp("inputs")
-    library = AssetLibrary(sources=("procedural",))
-    generate("scenes", out, 1, data_preset("tiny"), library, seed=3, progress=False)
-    case_dir = find_cases(out / "cases")[0]
-    return case_dir, read_case(case_dir), load_case_depth(case_dir)
+def source(generated_case):
+    """The generated one-scene case (tests/conftest.py): its folder, the case and its depth."""
+    return generated_case, read_case(generated_case), load_case_depth(generated_case)
 
 
 @pytest.fixture

@@ -10,21 +10,14 @@ import pytest
 from PIL import Image
 from scipy.ndimage import binary_erosion
 
-from mirascene.assets import AssetLibrary
 from mirascene.cli import main
-from mirascene.data.config import data_preset
-from mirascene.data.generate import generate
-from mirascene.formats.cases import find_cases
 from mirascene.formats.glb import read_scene_glb, write_scene_glb
 from mirascene.reconstruction.stages import STAGES
 
 
 @pytest.fixture(scope="module")
-def source(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cache")
-    library = AssetLibrary(sources=("procedural",))
-    generate("scenes", out, 1, data_preset("tiny"), library, seed=3, progress=False)
-    return find_cases(out / "cases")[0]
+def source(generated_case):
+    return generated_case
 
 
 @pytest.fixture

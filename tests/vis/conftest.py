@@ -9,23 +9,16 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mirascene.assets import AssetLibrary
 from mirascene.cli import main
-from mirascene.data.config import data_preset
-from mirascene.data.generate import generate
-from mirascene.formats.cases import find_cases
 
 FAILED = 2
 """The object whose mask is emptied in ``failed_recon``."""
 
 
 @pytest.fixture(scope="session")
-def vis_case(tmp_path_factory):
-    """A generated one-scene case folder (tiny preset: 128 px, procedural objects)."""
-    out = tmp_path_factory.mktemp("vis_inputs")
-    library = AssetLibrary(sources=("procedural",))
-    generate("scenes", out, 1, data_preset("tiny"), library, seed=3, progress=False)
-    return find_cases(out / "cases")[0]
+def vis_case(generated_case):
+    """The generated one-scene case folder of tests/conftest.py."""
+    return generated_case
 
 
 @pytest.fixture(scope="session")
