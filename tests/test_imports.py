@@ -207,3 +207,55 @@ def test_the_layer_check_catches_an_upward_import():
         AssertionError, match=re.escape("mirascene.model.vae -> mirascene.train.loop")
     ):
         test_lower_layers_never_import_higher_ones(graph)
+
+
+PACKAGES_WITH_EXPORTS = sorted(
+    m for m, p in module_files().items() if p.name == "__init__.py" and m.count(".") == 1
+)
+
+
+@pytest.mark.parametrize("package", PACKAGES_WITH_EXPORTS)
+def test_every_public_name_resolves_to_its_submodules_object(package):
+    import importlib
+
+    pkg = importlib.import_module(package)
+    for name in getattr(pkg, "__all__", ()):
+        value = getattr(pkg, name)
+        owner = importlib.import_module(value.__module__) if hasattr(value, "__module__") else None
+        # a class or function is the very object its defining module holds
+        if owner is not None and callable(value) and owner.__name__.startswith(package):
+            assert getattr(owner, value.__name__) is value, f"{package}.{name}"
+        assert name in dir(pkg)
+
+
+def test_lazy_exports_reject_unknown_names_and_names_of_submodules():
+    from mirascene import lazy_exports
+
+    getattr_, _, all_ = lazy_exports("mirascene.geometry", {"align": ("residuals",)})
+    assert all_ == ["residuals"]
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        getattr_("nothing")
+    from mirascene.geometry.align import residuals
+
+    assert getattr_("residuals") is residuals
+    with pytest.raises(ValueError, match="submodule names"):
+        lazy_exports("mirascene.evaluate", {"robust_icp": ("robust_icp",)})
+
+
+def test_the_help_imports_no_model_or_mesh_library():
+    """``mira-scene --help`` and every command's parser are built without torch, trimesh,
+    scipy or open3d (their options come from config modules that import none of them)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from mirascene.cli.app import build_parser\n"
+        "parser = build_parser()\n"
+        "for sub in parser._subparsers._group_actions[0].choices.values():\n"
+        "    sub.format_help()\n"
+        "heavy = ('torch', 'trimesh', 'scipy', 'open3d', 'transformers')\n"
+        "print(' '.join(m for m in heavy if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"the parser imported {out.stdout.strip()}"

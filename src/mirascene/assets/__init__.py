@@ -7,47 +7,42 @@ bounding box and scaled so its longest side is ``1 - 2 margin`` (docs/convention
 filters for held-out splits.
 """
 
-from mirascene.assets.files import FORMAT_UP, load_mesh_file, read_mesh
-from mirascene.assets.library import LICENCES, SOURCES, AssetLibrary, known_families
-from mirascene.assets.normalize import (
-    Y_UP_TO_Z_UP,
-    UpAxis,
-    canonical_extent_ok,
-    normalization_transform,
-    normalize_mesh,
-    up_rotation,
-)
-from mirascene.assets.procedural import FAMILIES, build_parts, make_procedural
-from mirascene.assets.pybullet import (
-    AssetRef,
-    load_asset,
-    pybullet_assets,
-    pybullet_data_dir,
-    pybullet_unavailable_reason,
-    urdf_visual_mesh,
-)
+from mirascene import lazy_exports
 
-__all__ = [
-    "FAMILIES",
-    "FORMAT_UP",
-    "LICENCES",
-    "SOURCES",
-    "Y_UP_TO_Z_UP",
-    "AssetLibrary",
-    "AssetRef",
-    "UpAxis",
-    "build_parts",
-    "canonical_extent_ok",
-    "known_families",
-    "load_asset",
-    "load_mesh_file",
-    "make_procedural",
-    "normalization_transform",
-    "normalize_mesh",
-    "pybullet_assets",
-    "pybullet_data_dir",
-    "pybullet_unavailable_reason",
-    "read_mesh",
-    "up_rotation",
-    "urdf_visual_mesh",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "files": (
+            "FORMAT_UP",
+            "load_mesh_file",
+            "read_mesh",
+        ),
+        "library": (
+            "LICENCES",
+            "SOURCES",
+            "AssetLibrary",
+            "known_families",
+        ),
+        "normalize": (
+            "Y_UP_TO_Z_UP",
+            "UpAxis",
+            "canonical_extent_ok",
+            "normalization_transform",
+            "normalize_mesh",
+            "up_rotation",
+        ),
+        "procedural": (
+            "FAMILIES",
+            "build_parts",
+            "make_procedural",
+        ),
+        "pybullet": (
+            "AssetRef",
+            "load_asset",
+            "pybullet_assets",
+            "pybullet_data_dir",
+            "pybullet_unavailable_reason",
+            "urdf_visual_mesh",
+        ),
+    },
+)

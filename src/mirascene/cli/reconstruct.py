@@ -67,7 +67,7 @@ from mirascene.cli.mask_options import (
     stage_force,
 )
 from mirascene.config import Shard
-from mirascene.reconstruction.pipeline import SOLVERS
+from mirascene.reconstruction.config import SOLVERS
 from mirascene.reconstruction.stages import STAGES
 
 

@@ -2,26 +2,26 @@
 Depth Anything; local weights only) behind one type, :class:`DepthMap`; scale-and-shift
 alignment for relative depth."""
 
-from mirascene.depth.files import (
-    DepthMap,
-    load_case_depth,
-    load_depth,
-    load_pcm,
-    load_rgbd,
-    make_camera,
-)
-from mirascene.depth.monocular import align_to_reference, estimate_depth
-from mirascene.depth.scale_shift import ScaleShift, fit_scale_shift
+from mirascene import lazy_exports
 
-__all__ = [
-    "DepthMap",
-    "ScaleShift",
-    "align_to_reference",
-    "estimate_depth",
-    "fit_scale_shift",
-    "load_case_depth",
-    "load_depth",
-    "load_pcm",
-    "load_rgbd",
-    "make_camera",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "files": (
+            "DepthMap",
+            "load_case_depth",
+            "load_depth",
+            "load_pcm",
+            "load_rgbd",
+            "make_camera",
+        ),
+        "monocular": (
+            "align_to_reference",
+            "estimate_depth",
+        ),
+        "scale_shift": (
+            "ScaleShift",
+            "fit_scale_shift",
+        ),
+    },
+)

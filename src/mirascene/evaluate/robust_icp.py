@@ -38,59 +38,13 @@ from mirascene.evaluate.icp import (
     trimmed_chamfer,
     voxel_downsample,
 )
+from mirascene.evaluate.settings import RobustIcpConfig
 from mirascene.geometry.transforms import axis_angle_to_matrix, project_to_rotation
 from mirascene.geometry.types import Sim3
 
 __all__ = ["RobustIcpConfig", "RobustIcpResult", "robust_icp"]
 
 Stage = Literal["fine", "coarse", "identity"]
-
-
-@dataclass(frozen=True)
-class RobustIcpConfig:
-    """Settings of :func:`robust_icp`; distances are fractions of the joint box's longest side.
-
-    The defaults are those of the official release's evaluator.
-    """
-
-    voxel: float = 0.03
-    """Voxel size of the downsampled clouds (seed and coarse stages)."""
-    iterations: int = 80
-    """Budget: seeds get ``max(10, it // 4)``, coarse ``max(10, it // 2)``, fine the rest."""
-    yaw_candidates: int = 8
-    """Rotations about the up axis, evenly spaced from 0."""
-    yaw_pivot: Literal["box", "centroid"] = "box"
-    """Where the yaw seeds turn: ``box``, about the joint bounding-box centre of source and
-    target with no translation (the release's); ``centroid``, about the source centroid and
-    then moved onto the target centroid (this project's earlier seeds, kept for comparison:
-    when the two clouds' point densities differ, e.g. a prediction missing or thickening a
-    part, the centroids do not correspond and the seed starts off by their offset)."""
-    top_k: int = 3
-    """Yaw candidates refined by a seed ICP."""
-    trim: float = 0.2
-    """Fraction of the largest nearest-neighbour distances dropped by the pre-score."""
-    prescore_points: int = 2000
-    """Stride subsample of each cloud for the pre-score."""
-    coarse_distance: float = 2.5
-    """Correspondence radius of seed and coarse ICP, in voxels."""
-    fine_distance: float = 1.0
-    """Correspondence radius of the fine point-to-plane ICP, in voxels (1.5 point-to-point)."""
-    tukey: float = 1.5
-    """Tukey loss width of the fine stage, in voxels."""
-    normal_neighbours: int = 30
-    """Neighbours of the PCA normal estimate (within ``3 voxel``)."""
-    fine_points: int | None = None
-    """Stride subsample of the source in the fine stage (None: all points)."""
-    tolerance: float = 1e-6
-    """Convergence: change of fitness and of inlier RMSE per iteration."""
-
-    def __post_init__(self) -> None:
-        if not (self.voxel > 0 and self.yaw_candidates >= 1 and 1 <= self.top_k):
-            raise ValueError(f"need voxel > 0, yaw_candidates >= 1 and top_k >= 1: {self}")
-        if not 0 <= self.trim < 1:
-            raise ValueError(f"trim must be in [0, 1), got {self.trim}")
-        if self.yaw_pivot not in ("box", "centroid"):
-            raise ValueError(f"yaw_pivot must be 'box' or 'centroid', got {self.yaw_pivot!r}")
 
 
 @dataclass(frozen=True)

@@ -6,34 +6,34 @@ simulator files (MJCF for MuJoCo, URDF for pybullet).
 steps, one module each, with their configs in :mod:`mirascene.physics.config`.
 """
 
-from mirascene.physics.config import (
-    ExportConfig,
-    FloorConfig,
-    PenetrationConfig,
-    PhysicsConfig,
-    SupportConfig,
-    export_preset,
-    physics_preset,
-)
-from mirascene.physics.floor import estimate_floor, floor_mesh
-from mirascene.physics.stage import reprojection_change, run_physics
-from mirascene.physics.types import FLOOR, Adjustment, Floor, PhysicsObject, PhysicsResult
+from mirascene import lazy_exports
 
-__all__ = [
-    "FLOOR",
-    "Adjustment",
-    "ExportConfig",
-    "Floor",
-    "FloorConfig",
-    "PenetrationConfig",
-    "PhysicsConfig",
-    "PhysicsObject",
-    "PhysicsResult",
-    "SupportConfig",
-    "estimate_floor",
-    "export_preset",
-    "floor_mesh",
-    "physics_preset",
-    "reprojection_change",
-    "run_physics",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "config": (
+            "ExportConfig",
+            "FloorConfig",
+            "PenetrationConfig",
+            "PhysicsConfig",
+            "SupportConfig",
+            "export_preset",
+            "physics_preset",
+        ),
+        "floor": (
+            "estimate_floor",
+            "floor_mesh",
+        ),
+        "stage": (
+            "reprojection_change",
+            "run_physics",
+        ),
+        "types": (
+            "FLOOR",
+            "Adjustment",
+            "Floor",
+            "PhysicsObject",
+            "PhysicsResult",
+        ),
+    },
+)

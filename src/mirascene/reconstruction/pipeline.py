@@ -21,7 +21,7 @@ import dataclasses
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -35,22 +35,16 @@ from mirascene.geometry import (
     extract_scene_correspondences,
     paste_crop,
 )
-from mirascene.geometry.config import AlignConfig, CorrespondenceConfig
 from mirascene.geometry.meshing import occupancy_to_mesh, project_vertex_colors
 from mirascene.geometry.types import ObjectCrop, Sim3
 from mirascene.geometry.voxels import voxelize
-from mirascene.physics.config import PhysicsConfig
 from mirascene.physics.types import PhysicsResult
 from mirascene.reconstruction.baselines import decoded_fit
+from mirascene.reconstruction.config import SOLVERS, ReconstructionConfig
 from mirascene.reconstruction.physics_stage import compute_physics, physics_result
 from mirascene.reconstruction.stages import StageCache, digest, plain_mesh, stage_keys
 from mirascene.reconstruction.types import ObjectPrediction, ReconstructedObject
 from mirascene.vis.progress import progress
-
-Solver = Literal["umeyama", "ransac", "irls", "joint"]
-"""The align stage's solver: one per-object method of :func:`estimate_similarity`, or the joint
-shared-up solver on top of per-object RANSAC fits."""
-SOLVERS: tuple[str, ...] = ("umeyama", "ransac", "irls", "joint")
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,26 +66,6 @@ class SceneInput:
             raise ValueError(f"masks are {np.asarray(self.masks).shape[1:]}, image is {(h, w)}")
         if self.depth.depth.shape != (h, w):
             raise ValueError(f"depth is {self.depth.depth.shape}, image is {(h, w)}")
-
-
-@dataclass(frozen=True)
-class ReconstructionConfig:
-    """Settings of the reconstruction stages."""
-
-    ccm_resolution: int = 296
-    """``R`` of the object crops (the model's CCM resolution)."""
-    box_factor: float = 1.2
-    """Crop side over the longest side of the mask's bounding box."""
-    solver: Solver = "ransac"
-    """``ransac`` (the paper's), ``umeyama`` (plain least squares) or ``irls`` (Huber) per
-    object, or ``joint``: the shared-up solver on top of per-object RANSAC fits. Objects whose
-    pose is decoded from the layout stream (the baselines) take that pose instead."""
-    correspondence: CorrespondenceConfig = field(default_factory=CorrespondenceConfig)
-    """Correspondence filters (near-origin, depth edges)."""
-    align: AlignConfig = field(default_factory=AlignConfig)
-    """Robust similarity fitting."""
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    """Stage ``physics`` after align: floor, support and gravity, no interpenetration."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,15 +10,20 @@ Both follow :class:`~mirascene.segment.types.Segmenter` and return a
 reads it from ``OUT/masks/``.
 """
 
-from mirascene.segment.config import GeometricConfig, SamConfig, sam_preset
-from mirascene.segment.geometric import GeometricSegmenter
-from mirascene.segment.types import Segmentation, Segmenter
+from mirascene import lazy_exports
 
-__all__ = [
-    "GeometricConfig",
-    "GeometricSegmenter",
-    "SamConfig",
-    "Segmentation",
-    "Segmenter",
-    "sam_preset",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "config": (
+            "GeometricConfig",
+            "SamConfig",
+            "sam_preset",
+        ),
+        "geometric": ("GeometricSegmenter",),
+        "types": (
+            "Segmentation",
+            "Segmenter",
+        ),
+    },
+)

@@ -3,6 +3,15 @@ its presets (:mod:`.config`), resumable run directories (:mod:`.checkpoint`), th
 order (:mod:`.data`), torchrun plumbing (:mod:`.distributed`), validation numbers
 (:mod:`.validate`) and the one explicit training loop (:mod:`.loop`)."""
 
-from mirascene.train.config import STAGES, TrainConfig, train_preset
+from mirascene import lazy_exports
 
-__all__ = ["STAGES", "TrainConfig", "train_preset"]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "config": (
+            "STAGES",
+            "TrainConfig",
+            "train_preset",
+        ),
+    },
+)
