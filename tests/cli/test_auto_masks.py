@@ -139,7 +139,7 @@ def test_evaluate_matches_by_masks(files, source, oracle, capsys):
 
     argv = ["evaluate", "--pred", str(files / "pred"), "--gt", str(files / "gt")]
     argv += ["--out", str(files / "ev"), "--samples", "512", "--emd-samples", "64", "--quiet"]
-    argv += ["--no-2d-iou", "--no-object-alignment", "--no-layout-alignment"]
+    argv += ["--no-silhouettes", "--no-object-alignment", "--no-layout-alignment"]
     assert main(argv) == 0
     with open(files / "ev" / "objects.csv", newline="") as f:
         rows = list(csv.DictReader(f))

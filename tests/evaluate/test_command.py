@@ -150,3 +150,25 @@ def test_markdown_table_keeps_its_signature():
     assert table[3].startswith("| **Mean (1 scenes)** | 1/2 | **1.0050** |")
     assert evaluate.format_metric("icp_rot", 91.0) == "91.00"
     assert evaluate.format_metric("cd", float("nan")) == "–"
+
+
+def test_every_setting_is_an_option_that_reaches_the_config():
+    """Each field of EvaluationConfig (the robust ICP's nested ones too) is an option, and a
+    value given on the command line is the config's value, on top of --protocol's preset."""
+    import dataclasses
+
+    from mirascene.evaluate.settings import EvaluationConfig, RobustIcpConfig
+
+    parser = argparse.ArgumentParser()
+    evaluate.register(parser.add_subparsers())
+    base = ["evaluate", "--pred", "p", "--gt", "g", "--out", "o"]
+    flags = {a.dest for a in parser._subparsers._group_actions[0].choices["evaluate"]._actions}
+    expected = {f.name for f in dataclasses.fields(EvaluationConfig) if f.name != "icp"}
+    expected |= {"icp__" + f.name for f in dataclasses.fields(RobustIcpConfig)}
+    assert expected <= flags
+    argv = ["--icp-trim", "0.3", "--cap-cd", "1.5", "--no-silhouettes", "--matching", "id"]
+    cfg = evaluate.evaluation_config(parser.parse_args([*base, *argv, "--protocol", "release"]))
+    release = EvaluationConfig.preset("release")
+    assert cfg.icp.trim == 0.3 and cfg.cap_cd == 1.5 and cfg.silhouettes is False
+    assert cfg.matching == "id" and cfg.sampler == release.sampler == "release"
+    assert cfg.icp.voxel == release.icp.voxel

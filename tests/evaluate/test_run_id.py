@@ -56,7 +56,7 @@ def pred(runs, tmp_path):
 def _evaluate(*argv) -> int:
     parser = argparse.ArgumentParser()
     evaluate.register(parser.add_subparsers())
-    fast = ["--samples", "512", "--emd-samples", "64", "--no-2d-iou", "--quiet"]
+    fast = ["--samples", "512", "--emd-samples", "64", "--no-silhouettes", "--quiet"]
     args = parser.parse_args(["evaluate", *argv, *fast])
     return args.run(args)
 

@@ -1,13 +1,13 @@
 """``mira-scene evaluate``: the paper's metrics of predicted scenes against case folders.
 
-mira-scene evaluate --pred DIR --gt DIR --out DIR [--shard i/n] [--samples N] [...]
+mira-scene evaluate --pred DIR --gt DIR --out DIR [--shard i/n] [--protocol P] [--samples N] [...]
 
 ``--gt`` holds case folders (``CASE/gt/scene_camera.glb``, ``CASE/gt/camera.json``); ``--pred``
 one folder per case with the same name holding ``scene.glb`` (``--pred-file``), as
 ``mira-scene reconstruct`` writes it, with its ``poses.json``. Every ground-truth object is
 scored: an object the prediction lacks (failed, not in ``scene.glb``, or marked failed in
 ``poses.json``) gets the worst-case values (docs/metrics.md) and the tables say how many were
-placed. Objects are paired by id, or (``--match``; by default where
+placed. Objects are paired by id, or (``--matching``; by default where
 ``PRED/masks/masks.json`` says a segmenter made the masks, ``reconstruct --masks auto|sam``) by
 a Hungarian matching of the predicted masks to ``CASE/input/mask_NNN.png`` on 2D IoU (at least
 ``--match-iou``, 0.5): an unmatched GT object is scored as failed (status ``unmatched``), an
@@ -28,9 +28,11 @@ complete tables:
 
 ``--protocol ours`` (the default) is this project's protocol; ``--protocol release`` follows the
 official release's evaluator where the two differ (:mod:`mirascene.evaluate.release`;
-docs/metrics.md, "The two protocols"); ``--renormalize 0`` gives 3D-IoU's single pass of the
-paper's text. The settings, with the protocol's name, go into every record and
-``metrics.json``.
+docs/metrics.md, "The two protocols"). Every field of
+:class:`~mirascene.evaluate.settings.EvaluationConfig` is an option on top of that preset
+(``--renormalize 0``: 3D-IoU's single pass of the paper's text; ``--no-silhouettes``: no 2D-IoU
+renders; ``--matching id|masks``; ``--icp-*``: the robust ICP's settings). The settings, with
+the protocol's name, go into every record and ``metrics.json``.
 
 Exit status: 1 when every scene evaluated (with ``--collect``: every record collected) is an
 error row, with the first error on stderr; 0 otherwise.
@@ -47,8 +49,9 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from mirascene.cli.arguments import positive_float, positive_int, shard_arg
+from mirascene.cli.arguments import add_config_arguments, config_from_args, shard_arg
 from mirascene.config import Shard
+from mirascene.evaluate.settings import PROTOCOLS, EvaluationConfig
 from mirascene.vis.tables import csv_number, strict_json
 
 COLUMNS = ("cd", "fscore", "emd", "iou_3d", "icp_rot", "iou_2d", "add_s")
@@ -85,62 +88,19 @@ def register(sub) -> None:
         "--shard", type=shard_arg, default=Shard(), metavar="i/n", help="evaluate cases j = i mod n"
     )
     p.add_argument(
-        "--samples", type=positive_int, default=20480, help="points per object (default: 20480)"
-    )
-    p.add_argument(
-        "--emd-samples", type=positive_int, default=1024, help="points of the EMD (default: 1024)"
-    )
-    p.add_argument(
-        "--fscore-threshold", type=positive_float, default=0.1, help="F-score tau (default: 0.1)"
-    )
-    p.add_argument(
-        "--frame",
-        choices=("world", "camera"),
-        default="world",
-        help="evaluation frame: world via gt/camera.json c2w (default) or camera",
-    )
-    p.add_argument(
         "--protocol",
-        choices=("ours", "release"),
+        choices=PROTOCOLS,
         default="ours",
-        help="ours (default): this project's protocol; release: the official release's "
-        "evaluator where the two differ (its sampler and 4096-sample diameter, EMD after "
-        "isotropic normalisation and plain ICP, estimated fine-ICP normals, 3D-IoU of the posed "
-        "samples without alignment, 2D-IoU rays through pixel corners, no clipping; "
-        "docs/metrics.md)",
+        help="the preset the settings below start from: ours (default), this project's "
+        "protocol; release, the official release's evaluator where the two differ (its sampler "
+        "and 4096-sample diameter, EMD after isotropic normalisation and plain ICP, estimated "
+        "fine-ICP normals, 3D-IoU of the posed samples without alignment, 2D-IoU rays through "
+        "pixel corners, no clipping; docs/metrics.md)",
     )
-    p.add_argument("--seed", type=int, default=0, help="surface sampling seed (default: 0)")
-    p.add_argument(
-        "--no-object-alignment", action="store_true", help="no robust ICP before CD / FS / EMD"
-    )
-    p.add_argument(
-        "--no-layout-alignment",
-        action="store_true",
-        help="3D-IoU of the posed boxes, without scene normalisation and ICP (the release's)",
-    )
-    p.add_argument(
-        "--renormalize",
-        type=int,
-        default=3,
-        metavar="N",
-        help="3D-IoU: rounds at most of normalising the aligned prediction again by its box and "
-        "aligning once more (0: the paper's single pass; default: 3)",
-    )
-    p.add_argument("--no-2d-iou", action="store_true", help="skip the silhouette renders")
-    p.add_argument(
-        "--match",
-        choices=("auto", "id", "masks"),
-        default="auto",
-        help="pair objects by id, or by a Hungarian matching of 2D masks (PRED/masks/ with "
-        "CASE/input/); auto: by masks where PRED/masks/masks.json says they were segmented "
-        "(--masks auto|sam), else by id (default: auto)",
-    )
-    p.add_argument(
-        "--match-iou",
-        type=positive_float,
-        default=0.5,
-        help="least mask IoU of a match; unmatched GT objects fail, unmatched predictions are "
-        "false positives (default: 0.5)",
+    add_config_arguments(
+        p,
+        EvaluationConfig,
+        "evaluation settings (each overrides --protocol's preset; the defaults shown are ours)",
     )
     p.add_argument(
         "--collect", action="store_true", help="only rebuild the tables from OUT/scenes/*.json"
@@ -195,27 +155,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def evaluation_config(args: argparse.Namespace):
+def evaluation_config(args: argparse.Namespace) -> EvaluationConfig:
     """The :class:`~mirascene.evaluate.settings.EvaluationConfig` of the command line: the
-    preset of ``--protocol`` with the other options on top (``--no-layout-alignment`` only
-    when given: the release preset has no layout alignment)."""
-    from mirascene.evaluate.settings import EvaluationConfig
-
-    fields = {
-        "samples": args.samples,
-        "emd_samples": args.emd_samples,
-        "fscore_threshold": args.fscore_threshold,
-        "frame": args.frame,
-        "object_alignment": not args.no_object_alignment,
-        "renormalize": args.renormalize,
-        "silhouettes": not args.no_2d_iou,
-        "matching": args.match,
-        "match_iou": args.match_iou,
-        "seed": args.seed,
-    }
-    if args.no_layout_alignment:
-        fields["layout_alignment"] = False
-    return EvaluationConfig.preset(args.protocol, **fields)
+    preset of ``--protocol`` with the settings the user gave on top."""
+    return config_from_args(EvaluationConfig.preset(args.protocol), args)
 
 
 def _prediction(args: argparse.Namespace, name: str) -> dict:
