@@ -110,6 +110,41 @@ def test_sample_is_seeded(micro, batch, perturbed):
     assert a.geometry.shape == model.geometry_shape(2) and a.layout.shape == model.layout_shape(2)
 
 
+def test_layout_temperature_scales_only_the_layout_noise(micro, batch, perturbed):
+    """``tau`` multiplies the layout stream's starting noise, nothing else: the sampler equals
+    Euler over guided velocities from ``(eps_g, tau eps_l)`` drawn in the sampler's order."""
+    model, cond, _, _ = _setup(micro, batch, perturbed)
+    for tau in (0.0, 0.5, 1.0):
+        got = sample(
+            model,
+            cond,
+            steps=3,
+            guidance_scale=2.0,
+            layout_temperature=tau,
+            generator=torch.Generator().manual_seed(7),
+        )
+        g = torch.Generator().manual_seed(7)
+        xg = torch.randn(model.geometry_shape(2), generator=g)
+        xl = tau * torch.randn(model.layout_shape(2), generator=g)
+
+        def velocity(xs, t):
+            out = guided_velocity(model, xs[0], xs[1], t, cond, 2.0)
+            return out.geometry, out.layout
+
+        with torch.no_grad():
+            want = euler(velocity, (xg, xl), timesteps(3, 1.0, xg.device))
+        torch.testing.assert_close(got.geometry, want[0], atol=1e-6, rtol=0)
+        torch.testing.assert_close(got.layout, want[1], atol=1e-6, rtol=0)
+    # the default is the config's, 1 unless set
+    a = sample(model, cond, steps=3, generator=torch.Generator().manual_seed(7))
+    b = sample(
+        model, cond, steps=3, layout_temperature=1.0, generator=torch.Generator().manual_seed(7)
+    )
+    assert torch.equal(a.layout, b.layout)
+    with pytest.raises(ValueError, match="layout_temperature"):
+        FlowConfig(layout_temperature=-0.1)
+
+
 def test_ccm_loss_ignores_invalid_pixels(micro, batch, perturbed):
     model, _, _, _ = _setup(micro, batch, perturbed)
     b = batch(model.config, 2)

@@ -224,9 +224,14 @@ class FlowConfig:
     conditional prediction)."""
     shift: float = 1.0
     """Time shift of the sampling grid, ``t' = shift t / (1 + (shift - 1) t)``; 1 is uniform."""
+    layout_temperature: float = 1.0
+    """Sampling: the layout stream starts from ``tau eps`` instead of ``eps``; ``tau < 1``
+    trades the CCM sample's spread for a lower per-pixel variance (0: one deterministic CCM per
+    geometry sample); 1 is the paper's sampler."""
 
     def __post_init__(self) -> None:
         require(self, "logit_std", self.logit_std > 0, "must be > 0")
+        require(self, "layout_temperature", self.layout_temperature >= 0, "must be >= 0")
         require(self, "condition_dropout", 0 <= self.condition_dropout <= 1, "must be in [0, 1]")
         require(self, "steps", self.steps >= 1, "must be >= 1")
         require(self, "shift", self.shift > 0, "must be > 0")

@@ -186,19 +186,24 @@ def sample(
     guidance_scale: float | None = None,
     shift: float | None = None,
     generator: torch.Generator | None = None,
+    layout_temperature: float | None = None,
 ) -> Sample:
     """Draw one joint sample per condition: Gaussian noise for both streams (geometry first,
-    from ``generator``), ``steps`` Euler steps of :func:`guided_velocity` from ``t = 1`` to 0.
-    ``steps``, ``guidance_scale`` and ``shift`` default to ``model.config.flow`` (``paper``:
-    30 steps, scale 3.0, no shift)."""
+    from ``generator``; the layout's scaled by ``tau = layout_temperature``), ``steps`` Euler
+    steps of :func:`guided_velocity` from ``t = 1`` to 0. ``steps``, ``guidance_scale``,
+    ``shift`` and ``layout_temperature`` default to ``model.config.flow`` (``paper``: 30
+    steps, scale 3.0, no shift, ``tau = 1``)."""
     flow = model.config.flow
     steps = flow.steps if steps is None else steps
     guidance_scale = flow.guidance_scale if guidance_scale is None else guidance_scale
     shift = flow.shift if shift is None else shift
+    tau = flow.layout_temperature if layout_temperature is None else float(layout_temperature)
     b = cond.geometry.shape[0]
     ref = cond.geometry
     x_g = _randn(model.geometry_shape(b), ref, generator)
     x_l = _randn(model.layout_shape(b), ref, generator)
+    if tau != 1.0:
+        x_l = tau * x_l
 
     def velocity(xs, t):
         out = guided_velocity(model, xs[0], xs[1], t, cond, guidance_scale)
