@@ -127,3 +127,20 @@ def test_seeds_and_steps_out_of_range_are_refused(sampling):
 def test_the_largest_seed_and_step_count_are_accepted():
     s = SamplingConfig(seed=2**63 - 1, steps=1000)
     assert (s.seed, s.steps) == (MAX_SEED, MAX_SAMPLING_STEPS) == (2**63 - 1, 1000)
+
+
+def test_layout_temperature_reaches_the_sampler_and_the_fingerprint(checkpoints, twin_scene):
+    """tau = 0 starts the CCM stream from zero noise: two seeds that share nothing else than
+    the inputs then differ only through the geometry noise (a smaller spread than tau = 1), and
+    the cache fingerprint tells the settings apart. A negative tau is refused."""
+    scene, crop = twin_scene
+    spread = {}
+    for tau in (0.0, 1.0):
+        a = load_predictor(checkpoints["a"], seed=0, layout_temperature=tau, device="cpu")
+        b = load_predictor(checkpoints["a"], seed=1, layout_temperature=tau, device="cpu")
+        spread[tau] = float(np.abs(a(scene, crop, 0).ccm - b(scene, crop, 0).ccm).mean())
+        spread[f"fp{tau}"] = a.fingerprint()
+    assert spread[0.0] < spread[1.0]
+    assert spread["fp0.0"] != spread["fp1.0"]
+    with pytest.raises(ValueError, match="layout temperature"):
+        SamplingConfig(layout_temperature=-1.0)

@@ -105,6 +105,13 @@ def register(sub) -> None:
         "--steps", type=int, help="sampling steps, 1 to 1000 (default: the checkpoint's)"
     )
     p.add_argument(
+        "--layout-temperature",
+        type=float,
+        metavar="TAU",
+        help="scale of the CCM stream's starting noise, >= 0 (0: deterministic given the "
+        "geometry noise; 1: the paper's sampler; default: the checkpoint's)",
+    )
+    p.add_argument(
         "--solver",
         choices=SOLVERS,
         default="ransac",
@@ -256,7 +263,13 @@ def build_predictor(args: argparse.Namespace, scene, case):
     from mirascene.reconstruction.predict import load_predictor
 
     device = resolve_device(args.device)
-    return load_predictor(args.checkpoint, seed=args.seed, steps=args.steps, device=device)
+    return load_predictor(
+        args.checkpoint,
+        seed=args.seed,
+        steps=args.steps,
+        layout_temperature=args.layout_temperature,
+        device=device,
+    )
 
 
 def read_inputs(args: argparse.Namespace):

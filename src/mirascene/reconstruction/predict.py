@@ -51,6 +51,9 @@ class SamplingConfig:
     """Euler steps of the flow sampler."""
     guidance_scale: float | None = None
     """Classifier-free guidance scale of the geometry stream."""
+    layout_temperature: float | None = None
+    """Scale of the layout stream's starting noise (0: deterministic CCM given the geometry
+    noise; 1: the paper's sampler)."""
     seed: int = 0
     """Run seed in ``[0, 2**63 - 1]``; object ``k`` is sampled from a generator seeded with
     :func:`object_seed` ``(seed, k)``."""
@@ -59,6 +62,8 @@ class SamplingConfig:
         check_seed(self.seed, "sampling seed")
         if self.steps is not None:
             check_int_range(self.steps, 1, MAX_SAMPLING_STEPS, "sampling steps")
+        if self.layout_temperature is not None and not self.layout_temperature >= 0:
+            raise ValueError(f"layout temperature must be >= 0, got {self.layout_temperature}")
 
 
 SEEDING = "sha256-v1"
@@ -158,7 +163,8 @@ class ModelPredictor:
     def fingerprint(self) -> str:
         s = self.sampling
         seeds = f"seed={s.seed}:{SEEDING}"
-        return f"model:{self.weights_id}:steps={s.steps}:cfg={s.guidance_scale}:{seeds}"
+        tau = s.layout_temperature
+        return f"model:{self.weights_id}:steps={s.steps}:cfg={s.guidance_scale}:tau={tau}:{seeds}"
 
     @torch.no_grad()
     def __call__(self, scene, crop: ObjectCrop, index: int) -> ObjectPrediction:
@@ -181,6 +187,7 @@ class ModelPredictor:
             steps=self.sampling.steps,
             guidance_scale=self.sampling.guidance_scale,
             generator=generator,
+            layout_temperature=self.sampling.layout_temperature,
         )
         occupancy = self.vae.decode(out.geometry.float())[0, 0] > 0
         if self.model.config.layout.kind != "ccm":  # Raw / Coord Cube: the pose is decoded
@@ -199,12 +206,15 @@ def load_predictor(
     seed: int = 0,
     steps: int | None = None,
     guidance_scale: float | None = None,
+    layout_temperature: float | None = None,
     device: str | None = None,
 ) -> ModelPredictor:
     """A :class:`ModelPredictor` from ``checkpoint`` (default: the shipped one); ``device``
     defaults to CUDA when available. Crops of any size are resized to the model's ``R``."""
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
-    sampling = SamplingConfig(steps=steps, guidance_scale=guidance_scale, seed=seed)
+    sampling = SamplingConfig(
+        steps=steps, guidance_scale=guidance_scale, layout_temperature=layout_temperature, seed=seed
+    )
     return ModelPredictor.from_checkpoint(checkpoint, sampling, device)
 
 
