@@ -6,11 +6,13 @@
 # docs/training-notes.md why the recipe is what it is. Each stage skips itself when its
 # weights exist, and a stage interrupted mid-run continues with --resume.
 #
-# Recipe (docs/training-notes.md, experiment 3): the co-generation stages run as one process of
-# two threads and batch 16 (faster than two DDP processes on two cores) over the data preloaded
-# into memory (latents encoded once), with a constant learning rate after a short warm-up and a
-# warmed-up EMA of the weights (decay 0.999 for pre-training, 0.99 for the short fine-tuning):
-# the EMA weights are validated and shipped, and a run of N steps is the same run stopped at N.
+# Recipe (docs/training-notes.md, experiments 3 and 5): the co-generation stages run as one
+# process of two threads and batch 16 (faster than two DDP processes on two cores) with compiled
+# transformer blocks, over the data preloaded into memory (latents encoded once), with a constant
+# learning rate after a short warm-up and a warmed-up EMA of the weights (decay 0.999 for
+# pre-training, 0.99 for the short fine-tuning): the EMA weights are validated and shipped, and a
+# run of N steps is the same run stopped at N. Experiment 5 doubled the data (12,000 object views,
+# 1,200 scenes) and ran 2.5x the pre-training steps of experiment 3.
 set -euo pipefail
 WORK=${1:-/tmp/mirascene-tiny}
 HELD_OUT=(chair lamp mug vase duck)     # families the checkpoint never sees (the demo uses them)
@@ -39,9 +41,9 @@ stage() {
 
 stamp "data (objects and scenes side by side, one core each)"
 index objects || mira-scene data objects --preset tiny --quiet --seed 1 \
-    --count 6000 --exclude-families "${HELD_OUT[@]}" --out "$WORK/objects" &
+    --count "${OBJECTS:-12000}" --exclude-families "${HELD_OUT[@]}" --out "$WORK/objects" &
 index scenes || mira-scene data scenes --preset tiny --quiet --seed 2 \
-    --count 600 --exclude-families "${HELD_OUT[@]}" --out "$WORK/scenes" &
+    --count "${SCENES:-1200}" --exclude-families "${HELD_OUT[@]}" --out "$WORK/scenes" &
 wait
 index val-objects || mira-scene data objects --preset tiny --quiet \
     --seed 3 --count 64 --out "$WORK/val-objects"
@@ -55,17 +57,17 @@ stamp "vae"
     --val-samples 16 --val-every 200 --checkpoint-every 200 --log-every 25
 
 stamp "pretrain"
-stage "$WORK/pretrain" "${PRETRAIN_STEPS:-6000}" \
+stage "$WORK/pretrain" "${PRETRAIN_STEPS:-15000}" \
     --preset tiny --stage pretrain --layout ccm --data "$WORK/objects" \
     --val-data "$WORK/val-objects" --vae "$WORK/vae" \
-    --batch-size 16 --lr 6e-4 --final-lr 6e-4 --warmup-steps 200 --ema-decay 0.999 --ema-warmup \
+    --batch-size 16 --lr 6e-4 --final-lr 6e-4 --warmup-steps 200 --ema-decay 0.999 --ema-warmup --compile-blocks \
     --val-samples 16 --val-every 1000 --checkpoint-every 250 --log-every 25
 
 stamp "finetune"
-stage "$WORK/finetune" "${FINETUNE_STEPS:-500}" \
+stage "$WORK/finetune" "${FINETUNE_STEPS:-1000}" \
     --preset tiny --stage finetune --layout ccm --data "$WORK/scenes" \
     --val-data "$WORK/val-scenes" --init "$WORK/pretrain" \
-    --batch-size 16 --lr 3e-4 --final-lr 3e-4 --warmup-steps 50 --ema-decay 0.99 --ema-warmup \
+    --batch-size 16 --lr 3e-4 --final-lr 3e-4 --warmup-steps 50 --ema-decay 0.99 --ema-warmup --compile-blocks \
     --val-samples 16 --val-every 250 --checkpoint-every 250 --log-every 25
 
 stamp "done"
