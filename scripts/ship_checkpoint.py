@@ -1,21 +1,24 @@
 """Copy a finished fine-tune run into a shippable checkpoint folder, with its training record.
 
-    python scripts/ship_checkpoint.py WORK DEST
+    python scripts/ship_checkpoint.py WORK DEST [--steps N] [--guidance-scale W]
+        [--layout-temperature TAU]
 
 WORK is the folder of ``scripts/train_tiny.sh`` (``objects/``, ``scenes/``, ``vae/``,
 ``pretrain/``, ``finetune/``); DEST gets ``config.json``, ``model.safetensors`` (the run's EMA
 weights when it kept an EMA), ``vae/`` (no optimizer state) and ``training.json``: the data
 seeds and counts, the held-out families, each stage's steps, wall time and last validation, all
 read from the run folders themselves.
-It also writes ``checksums.json``, the SHA-256 of the config and weight files, which
+The sampler options, when given, replace the ``flow`` settings of the shipped ``config.json``
+(the sampler the checkpoint's users get by default; docs/training-notes.md says how each was
+chosen). It also writes ``checksums.json``, the SHA-256 of the config and weight files, which
 :func:`mirascene.reconstruction.predict.load_checkpoint` checks on every load.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -59,10 +62,12 @@ def _previous_record(dest: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
-def main(work: Path, dest: Path) -> None:
+def main(work: Path, dest: Path, sampler: dict | None = None) -> None:
     finetune = work / "finetune"
     dest.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(finetune / "config.json", dest / "config.json")
+    config = json.loads((finetune / "config.json").read_text())
+    config["config"]["flow"] |= sampler or {}
+    (dest / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     weights = finetune / "ema.safetensors"
     if not weights.is_file():
         weights = finetune / "model.safetensors"
@@ -94,6 +99,13 @@ def main(work: Path, dest: Path) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
-        sys.exit(__doc__)
-    main(Path(sys.argv[1]), Path(sys.argv[2]))
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("work", type=Path)
+    p.add_argument("dest", type=Path)
+    p.add_argument("--steps", type=int, help="Euler steps of the shipped sampler")
+    p.add_argument("--guidance-scale", type=float, help="its geometry guidance scale")
+    p.add_argument("--layout-temperature", type=float, help="its layout temperature")
+    a = p.parse_args()
+    names = {"steps": a.steps, "guidance_scale": a.guidance_scale}
+    names["layout_temperature"] = a.layout_temperature
+    main(a.work, a.dest, {k: v for k, v in names.items() if v is not None})
