@@ -43,10 +43,13 @@ def _statuses(files):
 def test_image_path_runs_the_model_and_caches(files, model):
     assert main(_args(files)) == 0
     auto = "cuda" if torch.cuda.is_available() else "cpu"  # --device auto
-    assert model == [{"checkpoint": None, "seed": 0, "steps": None, "device": auto}]
+    tau = {"layout_temperature": None}
+    assert model == [{"checkpoint": None, "seed": 0, "steps": None, **tau, "device": auto}]
     assert set(_statuses(files)) == {"ok"} and (files / "out" / "scene.glb").is_file()
     assert main(_args(files, "--checkpoint", "ckpt", "--seed", "5", "--steps", "3")) == 0
-    assert model[-1] == {"checkpoint": "ckpt", "seed": 5, "steps": 3, "device": auto}
+    assert model[-1] == {"checkpoint": "ckpt", "seed": 5, "steps": 3, **tau, "device": auto}
+    assert main(_args(files, "--layout-temperature", "0")) == 0
+    assert model[-1]["layout_temperature"] == 0.0
     report = json.loads((files / "out" / "report.json").read_text())
     assert all(not r["computed"] for r in report["stages"].values())  # the stub's fingerprint
 

@@ -49,7 +49,8 @@ def test_reconstruct_refuses_before_any_work(files, model, capsys, flag, value):
 def test_reconstruct_accepts_the_ends_of_the_ranges(files, model):
     out = files / "out"
     assert main(_reconstruct(files, out, "--seed", str(2**63 - 1)) + ["--steps", "1000"]) == 0
-    assert model == [{"checkpoint": None, "seed": 2**63 - 1, "steps": 1000, "device": AUTO}]
+    want = {"checkpoint": None, "seed": 2**63 - 1, "steps": 1000, "layout_temperature": None}
+    assert model == [want | {"device": AUTO}]
 
 
 @pytest.mark.parametrize(("flag", "value"), BAD)

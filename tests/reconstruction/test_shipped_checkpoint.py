@@ -40,7 +40,9 @@ def _sha256(path: Path) -> str:
 @pytest.fixture(scope="module")
 def shipped():
     """The predictor of the default reconstruct path: ``build_predictor`` with no checkpoint."""
-    args = argparse.Namespace(oracle=False, checkpoint=None, seed=0, steps=2, device="cpu")
+    args = argparse.Namespace(
+        oracle=False, checkpoint=None, seed=0, steps=2, layout_temperature=None, device="cpu"
+    )
     return build_predictor(args, None, None)
 
 
