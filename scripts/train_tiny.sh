@@ -12,7 +12,8 @@
 # learning rate after a short warm-up and a warmed-up EMA of the weights (decay 0.999 for
 # pre-training, 0.99 for the short fine-tuning): the EMA weights are validated and shipped, and a
 # run of N steps is the same run stopped at N. Experiment 5 doubled the data (12,000 object views,
-# 1,200 scenes) and ran 2.5x the pre-training steps of experiment 3.
+# 1,200 scenes); it was planned for 15,000 pre-training steps and stopped at 7,000 (the loop ran
+# 27-38 samples/s here, not the 81 of benchmarks/train.py), which is what the defaults say.
 set -euo pipefail
 WORK=${1:-/tmp/mirascene-tiny}
 HELD_OUT=(chair lamp mug vase duck)     # families the checkpoint never sees (the demo uses them)
@@ -57,14 +58,14 @@ stamp "vae"
     --val-samples 16 --val-every 200 --checkpoint-every 200 --log-every 25
 
 stamp "pretrain"
-stage "$WORK/pretrain" "${PRETRAIN_STEPS:-15000}" \
+stage "$WORK/pretrain" "${PRETRAIN_STEPS:-7000}" \
     --preset tiny --stage pretrain --layout ccm --data "$WORK/objects" \
     --val-data "$WORK/val-objects" --vae "$WORK/vae" \
     --batch-size 16 --lr 6e-4 --final-lr 6e-4 --warmup-steps 200 --ema-decay 0.999 --ema-warmup --compile-blocks \
     --val-samples 16 --val-every 1000 --checkpoint-every 250 --log-every 25
 
 stamp "finetune"
-stage "$WORK/finetune" "${FINETUNE_STEPS:-1000}" \
+stage "$WORK/finetune" "${FINETUNE_STEPS:-500}" \
     --preset tiny --stage finetune --layout ccm --data "$WORK/scenes" \
     --val-data "$WORK/val-scenes" --init "$WORK/pretrain" \
     --batch-size 16 --lr 3e-4 --final-lr 3e-4 --warmup-steps 50 --ema-decay 0.99 --ema-warmup --compile-blocks \
