@@ -188,7 +188,22 @@ def use_dinov2_weights(folder: str | os.PathLike | None) -> Iterator[None]:
         _DINOV2_WEIGHTS.reset(token)
 
 
-class Dinov2Encoder(nn.Module):
+class ImageEncoder(nn.Module):
+    """What the model reads of an image encoder built from an :class:`EncoderConfig`: its token
+    width and count (``forward``: ``images (B, 3, H, W)`` in ``[0, 1]`` -> ``(B, T, C)``)."""
+
+    config: EncoderConfig
+
+    @property
+    def out_dim(self) -> int:
+        return self.config.hidden_size
+
+    @property
+    def tokens_per_image(self) -> int:
+        return self.config.tokens_per_image
+
+
+class Dinov2Encoder(ImageEncoder):
     """DINOv2 patch tokens of the last layer (before the model's final norm, then a plain
     LayerNorm). Built randomly from ``config`` (shapes, meta-device builds, tests); real weights
     come only from a local folder (:meth:`from_pretrained`, :func:`load_dinov2_weights`), never
@@ -228,14 +243,6 @@ class Dinov2Encoder(nn.Module):
         check_dinov2_folder(config, local_dir)
         return cls(config, _load_dinov2_model(local_dir))
 
-    @property
-    def out_dim(self) -> int:
-        return self.config.hidden_size
-
-    @property
-    def tokens_per_image(self) -> int:
-        return self.config.tokens_per_image
-
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """``images (B, 3, H, W)`` in ``[0, 1]`` -> ``(B, T, C)`` patch tokens."""
         x = (resize_images(images, self.config.image_size) - self.mean) / self.std
@@ -260,7 +267,7 @@ class ConvBlock(nn.Module):
         return x + self.conv2(F.silu(self.norm2(h)))
 
 
-class ConvEncoder(nn.Module):
+class ConvEncoder(ImageEncoder):
     """A small trainable encoder: strided patch convolution, ``layers`` residual conv blocks,
     tokens in raster order. Same interface as :class:`Dinov2Encoder`."""
 
@@ -270,14 +277,6 @@ class ConvEncoder(nn.Module):
         c = config.hidden_size
         self.patch = nn.Conv2d(3, c, config.patch_size, stride=config.patch_size)
         self.blocks = nn.Sequential(*(ConvBlock(c) for _ in range(config.layers)))
-
-    @property
-    def out_dim(self) -> int:
-        return self.config.hidden_size
-
-    @property
-    def tokens_per_image(self) -> int:
-        return self.config.tokens_per_image
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """``images (B, 3, H, W)`` in ``[0, 1]`` -> ``(B, T, C)`` patch tokens."""
@@ -303,6 +302,7 @@ __all__ = [
     "DINOV2_WEIGHTS_FILE",
     "ConvEncoder",
     "Dinov2Encoder",
+    "ImageEncoder",
     "build_encoder",
     "check_dinov2_folder",
     "dinov2_config",
