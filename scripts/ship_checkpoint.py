@@ -106,6 +106,9 @@ if __name__ == "__main__":
     p.add_argument("--guidance-scale", type=float, help="its geometry guidance scale")
     p.add_argument("--layout-temperature", type=float, help="its layout temperature")
     a = p.parse_args()
-    names = {"steps": a.steps, "guidance_scale": a.guidance_scale}
-    names["layout_temperature"] = a.layout_temperature
-    main(a.work, a.dest, {k: v for k, v in names.items() if v is not None})
+    sampler = {
+        "steps": a.steps,
+        "guidance_scale": a.guidance_scale,
+        "layout_temperature": a.layout_temperature,
+    }
+    main(a.work, a.dest, {k: v for k, v in sampler.items() if v is not None})
