@@ -3,11 +3,13 @@ downsampling, normals, a trimmed Chamfer pre-score (the robust ICP of the evalua
 :mod:`mirascene.evaluate.robust_icp`, is built from them).
 
 Each ICP iteration is that of Besl & McKay (1992) / Open3D's ``registration_icp``: correspondences
-are nearest target points within ``max_distance`` (a k-d tree), the update is the closed-form
-rigid fit (point-to-point, Umeyama 1991 without scale) or the linearised least squares of
-Chen & Medioni (1992) (point-to-plane, ``min sum_i w_i ((R p_i + t - q_i) . n_i)^2``), and the
-loop stops when fitness and inlier RMSE both change by less than ``tolerance``. ``fitness`` is
-the fraction of source points with a correspondence, ``inlier_rmse`` the RMS distance over them.
+are nearest target points within ``max_distance`` (a k-d tree, re-queried only where
+:class:`~mirascene.evaluate.nearest.NearestCache` cannot vouch for them), the update is the
+closed-form rigid fit (point-to-point, Umeyama 1991 without scale) or the linearised least
+squares of Chen & Medioni (1992) (point-to-plane, ``min sum_i w_i ((R p_i + t - q_i) . n_i)^2``),
+and the loop stops when fitness and inlier RMSE both change by less than ``tolerance``.
+``fitness`` is the fraction of source points with a correspondence, ``inlier_rmse`` the RMS
+distance over them.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mirascene.evaluate.nearest import NearestCache
 from mirascene.geometry.closed_form import umeyama
 from mirascene.geometry.types import Sim3
 
@@ -174,7 +177,8 @@ def _icp(source, target, normals, max_distance, init, iterations, tolerance, tuk
         tree = cKDTree(dst)
     m = np.eye(4) if init is None else np.asarray(init, dtype=np.float64).copy()
     moved = apply_rigid(m, src)
-    corr = _correspond(tree, moved, max_distance)
+    nearest = NearestCache(tree, dst, max_distance)
+    corr = nearest.update(moved)
     done = 0
     for done in range(1, int(iterations) + 1):  # noqa: B007 (the count is returned)
         sel, idx, _ = corr
@@ -186,17 +190,11 @@ def _icp(source, target, normals, max_distance, init, iterations, tolerance, tuk
             break
         m = update @ m
         moved = apply_rigid(m, src)
-        prev, corr = corr, _correspond(tree, moved, max_distance)
+        prev, corr = corr, nearest.update(moved)
         d_fit = abs(_fitness(prev, src) - _fitness(corr, src))
         if d_fit < tolerance and abs(_rmse(prev) - _rmse(corr)) < tolerance:
             break
     return IcpResult(m[:3, :3].copy(), m[:3, 3].copy(), _fitness(corr, src), _rmse(corr), done)
-
-
-def _correspond(tree: cKDTree, points: np.ndarray, max_distance: float):
-    dist, idx = tree.query(points, distance_upper_bound=max_distance)
-    sel = np.flatnonzero(np.isfinite(dist))
-    return sel, idx[sel], dist[sel]
 
 
 def _fitness(corr, src) -> float:
