@@ -95,6 +95,20 @@ def test_shards_add_up_to_the_whole_run(data):
     assert (whole / "metrics.md").read_text() == (parts / "metrics.md").read_text()
 
 
+def test_workers_give_the_same_tables(data):
+    gt, pred, root = data
+    one, two = root / "one-worker", root / "two-workers"
+    _run("--gt", str(gt), "--pred", str(pred), "--out", str(one), "--quiet")
+    _run("--gt", str(gt), "--pred", str(pred), "--out", str(two), "--quiet", "--workers", "2")
+    strip = lambda d: [{**s, "seconds": 0} for s in d["scenes"]]
+    a = json.loads((one / "metrics.json").read_text())
+    b = json.loads((two / "metrics.json").read_text())
+    assert strip(a) == strip(b) and a["summary"] == b["summary"] and len(strip(a)) == 2
+    assert (one / "metrics.md").read_text() == (two / "metrics.md").read_text()
+    with pytest.raises(ValueError, match="--workers must be >= 1"):
+        _run("--gt", str(gt), "--pred", str(pred), "--out", str(two), "--workers", "0")
+
+
 def test_a_failed_object_is_scored_and_only_bad_input_is_an_error_row(data, tmp_path):
     gt, pred, _ = data
     names = [c.name for c in find_cases(gt)]

@@ -1,6 +1,6 @@
 """``mira-scene evaluate``: the paper's metrics of predicted scenes against case folders.
 
-mira-scene evaluate --pred DIR --gt DIR --out DIR [--shard i/n] [--protocol P] [--samples N] [...]
+mira-scene evaluate --pred DIR --gt DIR --out DIR [--shard i/n] [--workers N] [--protocol P] [...]
 
 ``--gt`` holds case folders (``CASE/gt/scene_camera.glb``, ``CASE/gt/camera.json``); ``--pred``
 one folder per case with the same name holding ``scene.glb`` (``--pred-file``), as
@@ -21,7 +21,8 @@ record under ``OUT/scenes`` that matches the settings, that prediction and the r
 folder records now (others are stale, from another ``--pred`` or an earlier reconstruction,
 and skipped with a warning), so that after all shards of a run (``--shard i/n``, item ``j`` for
 ``j mod n = i``) have finished, running any of them again with ``--collect`` writes the
-complete tables:
+complete tables (``--workers N`` evaluates N scenes at once in one command, with the same
+results):
 
     OUT/objects.csv   one row per GT object     OUT/metrics.json  settings, summary, all rows
     OUT/scenes.csv    one row per scene         OUT/metrics.md    the paper's table
@@ -105,6 +106,14 @@ def register(sub) -> None:
     p.add_argument(
         "--collect", action="store_true", help="only rebuild the tables from OUT/scenes/*.json"
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="scenes evaluated at once, in N processes (default 1; the protocol runs on one "
+        "core, so N up to the core count divides the wall time)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
@@ -112,11 +121,12 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from mirascene.evaluate.protocol import evaluate_case, summarize
-    from mirascene.formats.atomic import write_text_atomic
+    from mirascene.evaluate.protocol import summarize
     from mirascene.formats.cases import find_cases
 
     config = evaluation_config(args)
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     cases = find_cases(args.gt)
     if not cases:
         raise ValueError(f"{args.gt}: no case folders (CASE/input/scene.png)")
@@ -124,15 +134,17 @@ def run(args: argparse.Namespace) -> int:
     settings = strict_json(asdict(config) | {"protocol": config.protocol})
     judged = []  # the scenes this run decides its exit status on
     if not args.collect:
-        items = args.shard.items(len(cases))
-        bar = tqdm(items, desc=f"evaluate {args.shard}", unit="scene", disable=args.quiet)
-        for j in bar:
-            pred = _prediction(args, cases[j].name)
-            result = evaluate_case(cases[j], pred["pred"], index=j, config=config)
-            record = {"settings": settings, **pred, "result": strict_json(result.to_dict())}
-            write_text_atomic(out / "scenes" / f"{cases[j].name}.json", json.dumps(record))
+        jobs = [
+            (cases[j], _prediction(args, cases[j].name), j, config, settings, out)
+            for j in args.shard.items(len(cases))
+        ]
+        bar = tqdm(total=len(jobs), desc=f"evaluate {args.shard}", unit="scene", disable=args.quiet)
+        for result in _evaluate_all(jobs, args.workers):
             judged.append(result)
+            bar.update()
             bar.set_postfix(errors=sum(r.error is not None for r in judged))
+        bar.close()
+        judged.sort(key=lambda r: r.index)
     results = _collect(out, [_prediction(args, c.name) | {"name": c.name} for c in cases], settings)
     summary = summarize(results)
     _write_tables(out, results, summary, settings, config.fscore_threshold)
@@ -153,6 +165,33 @@ def run(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def _evaluate_one(case, pred: dict, index: int, config, settings: dict, out: Path):
+    """Evaluate one case and write its record ``OUT/scenes/<case>.json``; the result."""
+    from mirascene.evaluate.protocol import evaluate_case
+    from mirascene.formats.atomic import write_text_atomic
+
+    result = evaluate_case(case, pred["pred"], index=index, config=config)
+    record = {"settings": settings, **pred, "result": strict_json(result.to_dict())}
+    write_text_atomic(out / "scenes" / f"{case.name}.json", json.dumps(record))
+    return result
+
+
+def _evaluate_all(jobs: list, workers: int):
+    """The results of :func:`_evaluate_one` for every job, as each finishes: in this process,
+    or in ``workers`` spawned processes (each scene's result is the same either way: its
+    samples are seeded by its index)."""
+    workers = min(workers, len(jobs))
+    if workers <= 1:
+        yield from (_evaluate_one(*job) for job in jobs)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")  # no forked copies of a threaded parent
+    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        yield from (f.result() for f in as_completed(pool.submit(_evaluate_one, *j) for j in jobs))
 
 
 def evaluation_config(args: argparse.Namespace) -> EvaluationConfig:
