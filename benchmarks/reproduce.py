@@ -248,6 +248,7 @@ def eval_units(units: Units, work: Path, P: dict, dkeys: dict, models: dict) -> 
 
         units.run("rec/" + rec.name, rkey, reconstruct, clean=rec)
         cmd = ["evaluate", "--pred", rec, "--gt", cases, "--out", ev, "--quiet"]
+        cmd += ["--workers", ARGS.threads]  # the protocol runs on one core: a scene per core
         cmd += ["--samples", P["eval_samples"], "--emd-samples", P["emd_samples"]]
         ekey = units.key("eval/" + name, cmd, rkey)
 
