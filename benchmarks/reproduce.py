@@ -330,6 +330,7 @@ def main() -> None:
         "this_run_skipped": units.skipped,
         "training": training,
         **evals,
+        "common_placed": tables.common_placed(work),
     }
     result["tables"] = tables.build(result)
     common.write_json(ARGS.out, result)

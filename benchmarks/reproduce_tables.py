@@ -258,7 +258,101 @@ def build(r: dict) -> dict:
         for cl in table["claims"]:
             if cl["verdict"] == "not reproduced":
                 cl["measured"] = evidence(r, cl["involved"])
+    specific_reasons(r, t)
     return t
+
+
+GROUPS = {"layout": ("ccm", "raw", "coord_cube"), "irls": ("ccm", "ccm_irls")}
+"""Runs compared on the ground-truth objects that all of them placed."""
+
+
+def common_placed(work: Path) -> dict:
+    """Per group of :data:`GROUPS`, each run's object-equal means over the GT objects that every
+    run of the group placed (a failed object scores at the caps: this separates how often a
+    model places an object from how well), from ``WORK/eval/<run>/metrics.json``."""
+    rows = {}
+    for name in {n for names in GROUPS.values() for n in names}:
+        doc = json.loads((work / "eval" / name / "metrics.json").read_text())
+        rows[name] = {
+            (sc["name"], o["index"]): o
+            for sc in doc["scenes"]
+            if not sc.get("error")
+            for o in sc["objects"]
+        }
+    out = {}
+    for group, names in GROUPS.items():
+        keys = [k for k in rows[names[0]] if all(rows[n].get(k, {}).get("placed") for n in names)]
+        means = {
+            n: {
+                m: float(np.nanmean([rows[n][k][m] for k in keys])) if keys else None
+                for m in METRICS
+            }
+            for n in names
+        }
+        out[group] = {"objects": len(keys), "total": len(rows[names[0]]), "means": means}
+    return out
+
+
+def specific_reasons(r: dict, t: dict) -> None:
+    """Put the measurement that bears on each claim that did not reproduce first in its
+    ``measured`` list: the means over the objects every compared run placed, bucket sizes, the
+    model's CCM and occupancy against their trivial peers."""
+    common = r.get("common_placed", {})
+    val = r["training"].get("train/ccm/finetune", {}).get("validation", {})
+    runs = r["runs"]
+
+    def placed(n):
+        s = runs[n]["evaluate"]["summary"]
+        return f"{s['placed']}/{s['objects']}"
+
+    def first(claim, line):
+        claim["measured"] = [line, *claim.get("measured", [])]
+
+    lay = common.get("layout")
+    for cl in t["layout"]["claims"]:
+        if cl["verdict"] != "not reproduced" or not lay:
+            continue
+        k = next(k for k in METRICS if cl["claim"].endswith(f"on {LABEL[k]}"))
+        m = lay["means"]
+        first(
+            cl,
+            (
+                f"{LABEL[k]} on the {lay['objects']} of {lay['total']} GT objects that all three "
+                f"placed: CCM {_fmt(m['ccm'][k])} vs Raw {_fmt(m['raw'][k])} / Coord Cube "
+                f"{_fmt(m['coord_cube'][k])}; CCM places {placed('ccm')} (a failed fit "
+                f"scores at the cap), Raw {placed('raw')} and Coord Cube "
+                f"{placed('coord_cube')} (a decoded pose always places)"
+            ),
+        )
+    irls = common.get("irls")
+    for cl in t["solver"]["claims"]:
+        if cl["verdict"] == "not reproduced" and irls and cl["claim"].startswith("IRLS"):
+            m = irls["means"]
+            first(
+                cl,
+                (
+                    f"3D-IoU on the {irls['objects']} of {irls['total']} GT objects that both "
+                    f"placed: IRLS {_fmt(m['ccm_irls']['iou_3d'])} vs RANSAC "
+                    f"{_fmt(m['ccm']['iou_3d'])}; IRLS places {placed('ccm_irls')}, RANSAC "
+                    f"{placed('ccm')}"
+                ),
+            )
+    for cl in t["occlusion"]["claims"]:
+        if cl["verdict"] == "not reproduced":
+            sizes = " / ".join(f"{x['objects']} ({x['bucket']})" for x in t["occlusion"]["rows"])
+            first(cl, f"objects per bucket: {sizes}; the test scenes hold few occluded objects")
+    for cl in t["ccm_error"]["claims"] + t["correspondence"]["claims"]:
+        if cl["verdict"] == "not reproduced" and "ccm_l1" in val:
+            first(
+                cl,
+                (
+                    f"the model's validation CCM L1 {_fmt(val['ccm_l1'])} vs "
+                    f"{_fmt(val.get('zero_ccm_l1'))} for predicting C = 0, occupancy IoU "
+                    f"{_fmt(val.get('occupancy_iou'))} vs {_fmt(val.get('mean_shape_iou'))} "
+                    "for the mean shape: its CCMs are barely better than the trivial answer "
+                    "and its shapes worse than the mean shape"
+                ),
+            )
 
 
 def evidence(r: dict, involved) -> list[str]:
