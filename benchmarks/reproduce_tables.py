@@ -284,7 +284,7 @@ def common_placed(work: Path) -> dict:
         keys = [k for k in rows[names[0]] if all(rows[n].get(k, {}).get("placed") for n in names)]
         means = {
             n: {
-                m: float(np.nanmean([rows[n][k][m] for k in keys])) if keys else None
+                m: float(np.nanmean([_num(rows[n][k][m]) for k in keys])) if keys else None
                 for m in METRICS
             }
             for n in names
