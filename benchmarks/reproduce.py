@@ -65,7 +65,9 @@ import reproduce_tables as tables
 
 ROOT = Path(__file__).resolve().parent.parent
 HELD_OUT = ("chair", "lamp", "mug", "vase", "duck")
-SHIPPED_VAE = ROOT / "src/mirascene/weights/tiny-ccm/vae"
+SHIPPED_VAE = Path("src/mirascene/weights/tiny-ccm/vae")
+"""Relative to the checkout (the commands run there), so that the units' keys, which hash the
+commands, do not depend on where the checkout is: from another checkout, a run resumes."""
 MODELS = {  # name -> switches of `mira-scene train`
     "ccm": ["--layout", "ccm"],
     "raw": ["--layout", "raw"],
