@@ -3,15 +3,18 @@
 Synthetic 10-object scenes from the data engine (518 x 518 camera) are the ground truth; each
 prediction perturbs every object's mesh (one subdivision, vertex jitter) and pose (yaw error,
 small tilt, translation, scale; now and then a 90 or 180 degree yaw flip, the typical failure).
-Each scene is then evaluated twice with the default sample counts (20480 per object, EMD on
+Each scene is then evaluated three times with the default sample counts (20480 per object, EMD on
 1024), in the same run and on the same (pinned) threads:
 
-1. ``ours``: :func:`mirascene.evaluate.evaluate_scene` as shipped (numpy / scipy ICP);
+1. ``ours``: :func:`mirascene.evaluate.evaluate_scene` as shipped (numpy / scipy ICP, the
+   correspondence cache of :mod:`mirascene.evaluate.nearest`);
 2. ``open3d``: the same protocol with its two alignment primitives built on Open3D's
    ``registration_icp`` (``TransformationEstimationPointToPoint`` for the seed, coarse and
    ICP-Rot fits, ``TransformationEstimationPointToPlane(TukeyLoss)`` for the fine stage) and
    Open3D's voxel downsampling; the yaw pre-score, the yaw seeds (turns about the joint box
-   centre) and the normalisations are shared.
+   centre) and the normalisations are shared;
+3. ``ours_fresh_queries``: ``ours`` with a fresh k-d tree query of every point in every ICP
+   iteration (the code before the cache; what runs without numba).
 
 Reported: seconds per scene of each (and their ratio), the objects placed (all of them: these
 predictions have no failures), and per metric the largest absolute difference over all objects,
@@ -183,21 +186,31 @@ def open3d_icp_rotation(pred, gt, gt_diameter, max_distance=0.1, iterations=100)
 
 
 def main() -> None:
+    from contextlib import nullcontext
+    from unittest import mock
+
     import open3d as o3d
+
+    from mirascene.evaluate import nearest
 
     config = EvaluationConfig(samples=ARGS.samples)
     scenes = make_scenes(ARGS.scenes, ARGS.objects, ARGS.seed)
     sides = {
         "ours": {},
         "open3d": {"align": open3d_robust_icp, "rotation_error": open3d_icp_rotation},
+        "ours_fresh_queries": {},  # the previous code: every ICP iteration queries every point
     }
     seconds = {k: [] for k in sides}
     results = {k: [] for k in sides}
     for j, (gt, pred, camera, c2w) in enumerate(scenes):
         for side, kw in sides.items():
-            t0 = time.perf_counter()
-            r = evaluate_scene(pred, gt, camera, c2w, index=j, config=config, **kw)
-            seconds[side].append(time.perf_counter() - t0)
+            fresh = side == "ours_fresh_queries"
+            with (
+                mock.patch.object(nearest, "have_numba", lambda: False) if fresh else nullcontext()
+            ):
+                t0 = time.perf_counter()
+                r = evaluate_scene(pred, gt, camera, c2w, index=j, config=config, **kw)
+                seconds[side].append(time.perf_counter() - t0)
             results[side].append(r)
     diff = {}
     for m in METRICS:
@@ -228,6 +241,8 @@ def main() -> None:
         "image": [518, 518],
         "seconds_per_scene": timing,
         "ratio_ours_over_open3d": timing["ours"]["mean_s"] / timing["open3d"]["mean_s"],
+        "ratio_ours_over_fresh_queries": timing["ours"]["mean_s"]
+        / timing["ours_fresh_queries"]["mean_s"],
         "at_cap": {  # placed objects clipped at a cap (EvaluationConfig.clip_to_caps)
             m: sum(getattr(o, m) >= cap for r in results["ours"] for o in r.objects if o.placed)
             for m, cap in config.worst().items()
@@ -257,6 +272,7 @@ def main() -> None:
         )
     ratio, placed = result["ratio_ours_over_open3d"], result["placed"]["ours"]
     print(f"\nratio ours / open3d: {ratio:.2f}; objects placed: {placed}")
+    print(f"ratio ours / ours with fresh queries: {result['ratio_ours_over_fresh_queries']:.2f}")
     print(f"placed objects at a cap (ours): {result['at_cap']}")
     print(f"agree: {result['agree']}; wrote {ARGS.out}")
 
