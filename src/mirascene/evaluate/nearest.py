@@ -14,9 +14,9 @@ only when the triangle inequality can no longer vouch for its cached candidates:
     ``reach - delta > max_distance``.
 
 The correspondences are those of a fresh query of every point, up to exact distance ties. The
-per-iteration check runs in a numba kernel (numba: the ``fast`` extra, which
-``scripts/setup.sh`` installs); without numba the cache queries every point every time (a numpy
-check is slower than that; it is kept as the kernel's reference in the tests).
+per-iteration check runs in a numba kernel (numba is a dependency of the package; where it
+cannot be installed the cache queries every point every time: a numpy check is slower than
+that, and is kept as the kernel's reference in the tests).
 """
 
 from __future__ import annotations
