@@ -22,16 +22,16 @@ training stage continues with ``--resume``. Writes ``benchmarks/results/reproduc
 ``docs/results.md`` and ``docs/results/*.png``.
 
     nice -n 19 python benchmarks/reproduce.py [--budget 1.0] [--quick] [--work DIR]
-        [--scenes 24] [--vae train|shipped] [--threads 2]
+        [--scenes 24] [--vae train|shipped] [--threads 2] [--page-only]
 
 ``--budget 1`` (full: 2,000 object views, 200 training scenes, 300 VAE steps, per model 1,000
 pre-training + 150 fine-tuning steps at batch 16, 24 test scenes, 4,096 evaluation samples per
-object) is sized to fit 3 hours on the quiet 2-core machine, an estimate from the training
-rates of MODEL_CARD.md (22.5 samples/s co-generation, 4.2 VAE) and the ``--quick`` run's
-reconstruction and evaluation seconds per scene; it has not been run yet. ``--budget F``
-scales every training stage's steps by F. ``--quick`` is a smoke
-run: tiny data, 40 + 10 steps per model at batch 4, 3 scenes, 5 sampling steps, the shipped
-VAE; its page says so.
+object) was sized to fit 3 hours on the 2-core machine; with ``--vae shipped --scenes 20`` it
+took 77 min wall there (2026-12-22, docs/results.md; Coord Cube trains ~4x slower per step
+than the others). ``--budget F`` scales every training stage's steps by F. ``--quick`` is a
+smoke run: tiny data, 40 + 10 steps per model at batch 4, 3 scenes, 5 sampling steps, the
+shipped VAE; its page says so. ``--page-only`` rebuilds the tables, plots and page from the
+``--out`` JSON alone (after a change to the page's code).
 """
 
 from __future__ import annotations
@@ -48,6 +48,11 @@ p.add_argument("--work", help="work folder (default: /tmp/mirascene-reproduce[-q
 p.add_argument("--scenes", type=int, help="held-out test scenes (default: 24; quick: 3)")
 p.add_argument("--vae", choices=("train", "shipped"), help="(default: train; quick: shipped)")
 p.add_argument("--doc", default=None, help="Markdown page (default: docs/results.md)")
+p.add_argument(
+    "--page-only",
+    action="store_true",
+    help="rebuild the tables, plots and page from the --out JSON of an earlier run; run nothing",
+)
 ARGS = p.parse_args()
 common.pin_threads(ARGS.threads)
 
@@ -311,6 +316,13 @@ def ccm_errors(cases: Path, rec: Path) -> dict:
 
 
 def main() -> None:
+    doc = Path(ARGS.doc) if ARGS.doc else ROOT / "docs" / "results.md"
+    if ARGS.page_only:
+        result = json.loads(Path(ARGS.out).read_text())
+        result["tables"] = tables.build(result)
+        common.write_json(ARGS.out, result)
+        tables.write_page(result, doc, doc.parent / "results")
+        return log(f"rebuilt {doc} and the tables of {ARGS.out}")
     P = plan()
     work = Path(ARGS.work or ("/tmp/mirascene-reproduce" + ("-quick" if ARGS.quick else "")))
     work.mkdir(parents=True, exist_ok=True)
@@ -336,7 +348,6 @@ def main() -> None:
     }
     result["tables"] = tables.build(result)
     common.write_json(ARGS.out, result)
-    doc = Path(ARGS.doc) if ARGS.doc else ROOT / "docs" / "results.md"
     tables.write_page(result, doc, doc.parent / "results")
     log(f"wrote {ARGS.out} and {doc}: ran {len(units.ran)} units, skipped {len(units.skipped)}")
 

@@ -314,15 +314,18 @@ def specific_reasons(r: dict, t: dict) -> None:
             continue
         k = next(k for k in METRICS if cl["claim"].endswith(f"on {LABEL[k]}"))
         m = lay["means"]
+        head = f"no GT object of {lay['total']} was placed by all three"
+        if lay["objects"]:
+            head = (
+                f"{LABEL[k]} on the {lay['objects']} of {lay['total']} GT objects that all "
+                f"three placed: CCM {_fmt(m['ccm'][k])} vs Raw {_fmt(m['raw'][k])} / Coord "
+                f"Cube {_fmt(m['coord_cube'][k])}"
+            )
         first(
             cl,
-            (
-                f"{LABEL[k]} on the {lay['objects']} of {lay['total']} GT objects that all three "
-                f"placed: CCM {_fmt(m['ccm'][k])} vs Raw {_fmt(m['raw'][k])} / Coord Cube "
-                f"{_fmt(m['coord_cube'][k])}; CCM places {placed('ccm')} (a failed fit "
-                f"scores at the cap), Raw {placed('raw')} and Coord Cube "
-                f"{placed('coord_cube')} (a decoded pose always places)"
-            ),
+            f"{head}; CCM places {placed('ccm')} (a failed fit scores at the cap), Raw "
+            f"{placed('raw')} and Coord Cube {placed('coord_cube')} (a decoded pose always "
+            "places)",
         )
     irls = common.get("irls")
     for cl in t["solver"]["claims"]:
@@ -343,15 +346,17 @@ def specific_reasons(r: dict, t: dict) -> None:
             first(cl, f"objects per bucket: {sizes}; the test scenes hold few occluded objects")
     for cl in t["ccm_error"]["claims"] + t["correspondence"]["claims"]:
         if cl["verdict"] == "not reproduced" and "ccm_l1" in val:
+            l1, zero = _num(val["ccm_l1"]), _num(val.get("zero_ccm_l1"))
+            occ, mean = _num(val.get("occupancy_iou")), _num(val.get("mean_shape_iou"))
+            ccm = "no better than C = 0"
+            if l1 < zero:
+                ccm = f"only {100 * (1 - l1 / zero):.0f}% below C = 0's"
+            shape = "below the mean shape's" if occ < mean else "above the mean shape's"
             first(
                 cl,
-                (
-                    f"the model's validation CCM L1 {_fmt(val['ccm_l1'])} vs "
-                    f"{_fmt(val.get('zero_ccm_l1'))} for predicting C = 0, occupancy IoU "
-                    f"{_fmt(val.get('occupancy_iou'))} vs {_fmt(val.get('mean_shape_iou'))} "
-                    "for the mean shape: its CCMs are barely better than the trivial answer "
-                    "and its shapes worse than the mean shape"
-                ),
+                f"the model's validation CCM L1 {_fmt(l1)} vs {_fmt(zero)} for predicting "
+                f"C = 0 ({ccm}), occupancy IoU {_fmt(occ)} vs {_fmt(mean)} for the mean shape "
+                f"({shape})",
             )
 
 
