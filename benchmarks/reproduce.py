@@ -322,7 +322,8 @@ def main() -> None:
         result["tables"] = tables.build(result)
         common.write_json(ARGS.out, result)
         tables.write_page(result, doc, doc.parent / "results")
-        return log(f"rebuilt {doc} and the tables of {ARGS.out}")
+        log(f"rebuilt {doc} and the tables of {ARGS.out}")
+        return
     P = plan()
     work = Path(ARGS.work or ("/tmp/mirascene-reproduce" + ("-quick" if ARGS.quick else "")))
     work.mkdir(parents=True, exist_ok=True)
