@@ -3,22 +3,29 @@
 Synthetic 10-object scenes from the data engine (518 x 518 camera) are the ground truth; each
 prediction perturbs every object's mesh (one subdivision, vertex jitter) and pose (yaw error,
 small tilt, translation, scale; now and then a 90 or 180 degree yaw flip, the typical failure).
-Each scene is then evaluated three times with the default sample counts (20480 per object, EMD on
+Each scene is then evaluated four times with the default sample counts (20480 per object, EMD on
 1024), in the same run and on the same (pinned) threads:
 
-1. ``ours``: :func:`mirascene.evaluate.evaluate_scene` as shipped (numpy / scipy ICP, the
-   correspondence cache of :mod:`mirascene.evaluate.nearest`);
-2. ``open3d``: the same protocol with its two alignment primitives built on Open3D's
-   ``registration_icp`` (``TransformationEstimationPointToPoint`` for the seed, coarse and
-   ICP-Rot fits, ``TransformationEstimationPointToPlane(TukeyLoss)`` for the fine stage) and
-   Open3D's voxel downsampling; the yaw pre-score, the yaw seeds (turns about the joint box
-   centre) and the normalisations are shared;
-3. ``ours_fresh_queries``: ``ours`` with a fresh k-d tree query of every point in every ICP
-   iteration (the code before the cache; what runs without numba).
+1. ``ours``: :func:`mirascene.evaluate.evaluate_scene` as shipped (the numba kernels of
+   :mod:`mirascene.evaluate.kernels`: a compiled pass per ICP iteration with cached
+   correspondences on a uniform grid, and the grid's exact nearest neighbours for CD, F-score,
+   ADD-S and the yaw pre-score);
+2. ``open3d``: the protocol as the issue measured it, with its two alignment primitives built
+   on Open3D's ``registration_icp`` (``TransformationEstimationPointToPoint`` for the seed,
+   coarse and ICP-Rot fits, ``TransformationEstimationPointToPlane(TukeyLoss)`` for the fine
+   stage) and Open3D's voxel downsampling, the nearest-neighbour distances by
+   ``scipy.spatial.cKDTree``; the yaw seeds (turns about the joint box centre), the EMD's
+   assignment and the normalisations are shared;
+3. ``open3d_grid_metrics``: ``open3d`` with ours' nearest-neighbour distances (so that the
+   ratio to it isolates the ICP);
+4. ``ours_without_numba``: ``ours`` where numba is missing: a fresh k-d tree query of every
+   point in every ICP iteration, numpy sums, ``cKDTree`` distances (the code before the
+   kernels, and their reference).
 
-Reported: seconds per scene of each (and their ratio), the objects placed (all of them: these
-predictions have no failures), and per metric the largest absolute difference over all objects,
-checked against the tolerances in ``TOLERANCE``. Writes
+Reported: seconds per scene of each (and their ratios), the objects placed (all of them: these
+predictions have no failures), and per metric the largest absolute difference over all objects
+between ``ours`` and ``open3d`` (checked against the tolerances in ``TOLERANCE``) and between
+``ours`` and ``ours_without_numba`` (the same computation: rounding only). Writes
 ``benchmarks/results/evaluate.json`` and prints Markdown tables.
 
     python benchmarks/evaluate.py [--scenes 3] [--objects 10] [--threads 1]
@@ -185,37 +192,13 @@ def open3d_icp_rotation(pred, gt, gt_diameter, max_distance=0.1, iterations=100)
     return IcpRotation(deg, float(res.fitness), bool(valid))
 
 
-def main() -> None:
-    from contextlib import nullcontext
-    from unittest import mock
-
-    import open3d as o3d
-
-    from mirascene.evaluate import nearest
-
-    config = EvaluationConfig(samples=ARGS.samples)
-    scenes = make_scenes(ARGS.scenes, ARGS.objects, ARGS.seed)
-    sides = {
-        "ours": {},
-        "open3d": {"align": open3d_robust_icp, "rotation_error": open3d_icp_rotation},
-        "ours_fresh_queries": {},  # the previous code: every ICP iteration queries every point
-    }
-    seconds = {k: [] for k in sides}
-    results = {k: [] for k in sides}
-    for j, (gt, pred, camera, c2w) in enumerate(scenes):
-        for side, kw in sides.items():
-            fresh = side == "ours_fresh_queries"
-            with (
-                mock.patch.object(nearest, "have_numba", lambda: False) if fresh else nullcontext()
-            ):
-                t0 = time.perf_counter()
-                r = evaluate_scene(pred, gt, camera, c2w, index=j, config=config, **kw)
-                seconds[side].append(time.perf_counter() - t0)
-            results[side].append(r)
+def _agreement(ours, peer) -> dict:
+    """Per metric: the largest and mean ``|ours - peer|`` over all objects, and the share
+    within ``TOLERANCE``."""
     diff = {}
     for m in METRICS:
-        a = np.array([getattr(o, m) for r in results["ours"] for o in r.objects])
-        b = np.array([getattr(o, m) for r in results["open3d"] for o in r.objects])
+        a = np.array([getattr(o, m) for r in ours for o in r.objects])
+        b = np.array([getattr(o, m) for r in peer for o in r.objects])
         both = np.isfinite(a) & np.isfinite(b)
         d = np.abs(a[both] - b[both])
         diff[m] = {
@@ -225,12 +208,46 @@ def main() -> None:
             "tolerance": TOLERANCE[m],
             "nan_mismatch": int((np.isfinite(a) != np.isfinite(b)).sum()),
             "mean_ours": float(np.nanmean(a)),
-            "mean_open3d": float(np.nanmean(b)),
+            "mean_peer": float(np.nanmean(b)),
         }
+    return diff
+
+
+def main() -> None:
+    from contextlib import nullcontext
+    from unittest import mock
+
+    import open3d as o3d
+
+    from mirascene.evaluate import grid
+
+    config = EvaluationConfig(samples=ARGS.samples)
+    scenes = make_scenes(ARGS.scenes, ARGS.objects, ARGS.seed)
+    open3d_icp = {"align": open3d_robust_icp, "rotation_error": open3d_icp_rotation}
+    sides = {  # name: (evaluate_scene's alignment primitives, numba kernels on)
+        "ours": ({}, True),
+        "open3d": (open3d_icp, False),
+        "open3d_grid_metrics": (open3d_icp, True),
+        "ours_without_numba": ({}, False),
+    }
+    seconds = {k: [] for k in sides}
+    results = {k: [] for k in sides}
+    evaluate_scene(*scenes[0][1::-1], *scenes[0][2:], index=0, config=config)  # load kernels
+    for j, (gt, pred, camera, c2w) in enumerate(scenes):
+        for side, (kw, kernels) in sides.items():
+            off = mock.patch.object(grid, "have_numba", lambda: False)
+            with nullcontext() if kernels else off:
+                t0 = time.perf_counter()
+                r = evaluate_scene(pred, gt, camera, c2w, index=j, config=config, **kw)
+                seconds[side].append(time.perf_counter() - t0)
+            results[side].append(r)
+    diff = _agreement(results["ours"], results["open3d"])
+    same = _agreement(results["ours"], results["ours_without_numba"])
     timing = {
         k: {"mean_s": float(np.mean(v)), "min_s": float(np.min(v)), "max_s": float(np.max(v))}
         for k, v in seconds.items()
     }
+    mean = {k: v["mean_s"] for k, v in timing.items()}
     result = {
         "benchmark": "evaluate",
         "machine": common.machine(ARGS.threads, open3d=o3d.__version__),
@@ -240,9 +257,9 @@ def main() -> None:
         "emd_samples": config.emd_samples,
         "image": [518, 518],
         "seconds_per_scene": timing,
-        "ratio_ours_over_open3d": timing["ours"]["mean_s"] / timing["open3d"]["mean_s"],
-        "ratio_ours_over_fresh_queries": timing["ours"]["mean_s"]
-        / timing["ours_fresh_queries"]["mean_s"],
+        "ratio_ours_over_open3d": mean["ours"] / mean["open3d"],
+        "ratio_ours_over_open3d_grid_metrics": mean["ours"] / mean["open3d_grid_metrics"],
+        "ratio_ours_over_ours_without_numba": mean["ours"] / mean["ours_without_numba"],
         "at_cap": {  # placed objects clipped at a cap (EvaluationConfig.clip_to_caps)
             m: sum(getattr(o, m) >= cap for r in results["ours"] for o in r.objects if o.placed)
             for m, cap in config.worst().items()
@@ -253,26 +270,33 @@ def main() -> None:
             for k, v in results.items()
         },
         "metrics": diff,
+        "metrics_vs_without_numba": same,
         "agree": all(
             v["within_tolerance"] == 1.0 and v["nan_mismatch"] == 0 for v in diff.values()
         ),
     }
     common.write_json(ARGS.out, result)
-    print(f"| side | s / {ARGS.objects}-object scene (mean) | min | max |")
-    print("| --- | ---: | ---: | ---: |")
+    print(f"| side | s / {ARGS.objects}-object scene (mean) | min | max | ours / side |")
+    print("| --- | ---: | ---: | ---: | ---: |")
     for k, v in timing.items():
-        print(f"| {k} | {v['mean_s']:.2f} | {v['min_s']:.2f} | {v['max_s']:.2f} |")
+        print(
+            f"| {k} | {v['mean_s']:.2f} | {v['min_s']:.2f} | {v['max_s']:.2f} "
+            f"| {mean['ours'] / v['mean_s']:.2f} |"
+        )
     print()
-    print("| metric | mean (ours) | mean (open3d) | max abs diff | tolerance | within |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    print("| metric | mean (ours) | mean (open3d) | max abs diff | tolerance | within "
+          "| max abs diff to ours_without_numba |")  # fmt: skip
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for m, v in diff.items():
         print(
-            f"| {m} | {v['mean_ours']:.5g} | {v['mean_open3d']:.5g} | {v['max_abs_diff']:.2e} "
-            f"| {v['tolerance']:g} | {100 * v['within_tolerance']:.0f}% |"
+            f"| {m} | {v['mean_ours']:.5g} | {v['mean_peer']:.5g} | {v['max_abs_diff']:.2e} "
+            f"| {v['tolerance']:g} | {100 * v['within_tolerance']:.0f}% "
+            f"| {same[m]['max_abs_diff']:.1e} |"
         )
     ratio, placed = result["ratio_ours_over_open3d"], result["placed"]["ours"]
     print(f"\nratio ours / open3d: {ratio:.2f}; objects placed: {placed}")
-    print(f"ratio ours / ours with fresh queries: {result['ratio_ours_over_fresh_queries']:.2f}")
+    print(f"ratio ours / open3d_grid_metrics: {result['ratio_ours_over_open3d_grid_metrics']:.2f}")
+    print(f"ratio ours / ours_without_numba: {result['ratio_ours_over_ours_without_numba']:.2f}")
     print(f"placed objects at a cap (ours): {result['at_cap']}")
     print(f"agree: {result['agree']}; wrote {ARGS.out}")
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mirascene.assets.types import PosedObject
+from mirascene.evaluate.grid import bounds
 from mirascene.evaluate.metrics import (
     SurfaceSamples,
     aabb_iou,
@@ -79,7 +80,7 @@ def posed_samples(obj, count: int, seed: list[int]) -> SurfaceSamples:
 def _per_axis(points: np.ndarray, normals: np.ndarray | None = None):
     """Each axis into ``[-0.95, 0.95]`` (a flat axis only shifted); normals follow the
     inverse-transpose scaling."""
-    lo, hi = points.min(0), points.max(0)
+    lo, hi = bounds(points)
     span = np.where(hi - lo > 0, hi - lo, 1.0)
     out = 1.9 * (points - lo) / span - 0.95
     if normals is None:

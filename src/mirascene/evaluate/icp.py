@@ -3,13 +3,20 @@ downsampling, normals, a trimmed Chamfer pre-score (the robust ICP of the evalua
 :mod:`mirascene.evaluate.robust_icp`, is built from them).
 
 Each ICP iteration is that of Besl & McKay (1992) / Open3D's ``registration_icp``: correspondences
-are nearest target points within ``max_distance`` (a k-d tree, re-queried only where
-:class:`~mirascene.evaluate.nearest.NearestCache` cannot vouch for them), the update is the
-closed-form rigid fit (point-to-point, Umeyama 1991 without scale) or the linearised least
-squares of Chen & Medioni (1992) (point-to-plane, ``min sum_i w_i ((R p_i + t - q_i) . n_i)^2``),
-and the loop stops when fitness and inlier RMSE both change by less than ``tolerance``.
-``fitness`` is the fraction of source points with a correspondence, ``inlier_rmse`` the RMS
-distance over them.
+are nearest target points within ``max_distance``, the update is the closed-form rigid fit
+(point-to-point, Umeyama 1991 without scale) or the linearised least squares of Chen & Medioni
+(1992) (point-to-plane, ``min sum_i w_i ((R p_i + t - q_i) . n_i)^2``), and the loop stops when
+fitness and inlier RMSE both change by less than ``tolerance``. ``fitness`` is the fraction of
+source points with a correspondence, ``inlier_rmse`` the RMS distance over them.
+
+Both updates need only the correspondences' moments (sums of ``p``, ``q``, ``p q^T``, or
+``J^T W J`` and ``J^T W r``). With numba, one compiled pass per iteration
+(:func:`mirascene.evaluate.kernels.icp_pass`) moves the source, finds the correspondences on a
+:class:`~mirascene.evaluate.grid.PointGrid` of the target (each point's 4 nearest targets cached
+and re-queried only where the triangle inequality cannot vouch for them) and sums the moments;
+without numba (and as the tests' reference) every iteration queries a ``cKDTree`` afresh and
+sums them with numpy. Both give the same correspondences, up to exact distance ties, and the
+same transform up to rounding.
 """
 
 from __future__ import annotations
@@ -19,8 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from mirascene.evaluate.nearest import NearestCache
-from mirascene.geometry.closed_form import umeyama
+from mirascene.evaluate import grid as _grid
+from mirascene.evaluate.grid import PointGrid, bounds
+from mirascene.geometry.closed_form import similarity_from_moments
 from mirascene.geometry.types import Sim3
 
 __all__ = [
@@ -29,7 +37,6 @@ __all__ = [
     "estimate_normals",
     "icp_point_to_plane",
     "icp_point_to_point",
-    "spatial_order",
     "stride_subsample",
     "trimmed_chamfer",
     "voxel_downsample",
@@ -66,8 +73,8 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     if len(points) == 0 or not voxel > 0:
         return points.copy()
-    cells = np.floor((points - points.min(0)) / voxel + 0.5).astype(np.int64)
-    dims = cells.max(0) + 1
+    cells = np.floor((points - bounds(points)[0]) / voxel + 0.5).astype(np.int64)
+    dims = bounds(cells)[1] + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     sums = np.stack([np.bincount(inverse, points[:, i], len(counts)) for i in range(3)], 1)
@@ -114,7 +121,7 @@ def trimmed_chamfer(a: np.ndarray, b: np.ndarray, trim: float = 0.2, points: int
     )
     total = 0.0
     for x, y in ((a, b), (b, a)):
-        d = np.sort(cKDTree(y).query(x)[0])
+        d = np.sort(_grid.nearest(x, y))
         total += float(d[: max(1, int(len(d) * (1.0 - trim)))].mean())
     return total
 
@@ -126,15 +133,16 @@ def icp_point_to_point(
     init: np.ndarray | None = None,
     iterations: int = 30,
     tolerance: float = 1e-6,
-    target_tree: cKDTree | None = None,
+    target_grid: PointGrid | None = None,
 ) -> IcpResult:
     """Point-to-point ICP of ``source (N, 3)`` onto ``target (M, 3)`` from ``init (4, 4)``.
 
     Each iteration pairs every transformed source point with its nearest target point within
     ``max_distance`` and takes the rigid least-squares update
     ``argmin_{R, t} sum ||R p_i + t - q_i||^2`` (Umeyama 1991 without scale).
+    ``target_grid``: a :class:`PointGrid` of ``target``, to share between calls.
     """
-    return _icp(source, target, None, max_distance, init, iterations, tolerance, None, target_tree)
+    return _icp(source, target, None, max_distance, init, iterations, tolerance, None, target_grid)
 
 
 def icp_point_to_plane(
@@ -146,7 +154,7 @@ def icp_point_to_plane(
     iterations: int = 30,
     tukey: float | None = None,
     tolerance: float = 1e-6,
-    target_tree: cKDTree | None = None,
+    target_grid: PointGrid | None = None,
 ) -> IcpResult:
     """Point-to-plane ICP (Chen & Medioni 1992) with an optional Tukey robust loss.
 
@@ -161,74 +169,138 @@ def icp_point_to_plane(
     """
     normals = np.asarray(target_normals, dtype=np.float64)
     return _icp(
-        source, target, normals, max_distance, init, iterations, tolerance, tukey, target_tree
+        source, target, normals, max_distance, init, iterations, tolerance, tukey, target_grid
     )
 
 
-def _icp(source, target, normals, max_distance, init, iterations, tolerance, tukey, tree):
-    # Points queried and stored in k-d tree order run ~1.5x faster (memory locality); the
-    # correspondences, hence the result, do not depend on the order (up to rounding).
+def _icp(source, target, normals, max_distance, init, iterations, tolerance, tukey, grid):
     src = np.asarray(source, dtype=np.float64)
-    src = src[spatial_order(src)]
     dst = np.asarray(target, dtype=np.float64)
-    if tree is None:
-        order = spatial_order(dst)
-        dst, normals = dst[order], None if normals is None else normals[order]
-        tree = cKDTree(dst)
     m = np.eye(4) if init is None else np.asarray(init, dtype=np.float64).copy()
-    moved = apply_rigid(m, src)
-    nearest = NearestCache(tree, dst, max_distance)
-    corr = nearest.update(moved)
+    plane = normals is not None
+    if _grid.have_numba():
+        passes = _CompiledPasses(src, dst, normals, max_distance, tukey, grid)
+    else:
+        passes = _ReferencePasses(src, dst, normals, max_distance, tukey)
+    mom = passes.run(m)
     done = 0
     for done in range(1, int(iterations) + 1):  # noqa: B007 (the count is returned)
-        sel, idx, _ = corr
-        if len(sel) < 3:
+        if mom[0] < 3:
             break
-        p, q = moved[sel], dst[idx]
-        update = _rigid_step(p, q) if normals is None else _plane_step(p, q, normals[idx], tukey)
+        update = _plane_step(mom) if plane else _rigid_step(mom)
         if update is None:
             break
         m = update @ m
-        moved = apply_rigid(m, src)
-        prev, corr = corr, nearest.update(moved)
-        d_fit = abs(_fitness(prev, src) - _fitness(corr, src))
-        if d_fit < tolerance and abs(_rmse(prev) - _rmse(corr)) < tolerance:
+        prev, mom = mom, passes.run(m)
+        d_fit = abs(_fitness(prev, src) - _fitness(mom, src))
+        if d_fit < tolerance and abs(_rmse(prev) - _rmse(mom)) < tolerance:
             break
-    return IcpResult(m[:3, :3].copy(), m[:3, 3].copy(), _fitness(corr, src), _rmse(corr), done)
+    return IcpResult(m[:3, :3].copy(), m[:3, 3].copy(), _fitness(mom, src), _rmse(mom), done)
 
 
-def _fitness(corr, src) -> float:
-    return len(corr[0]) / max(len(src), 1)
+class _CompiledPasses:
+    """Correspondence passes by :func:`mirascene.evaluate.kernels.icp_pass` (module docstring)."""
+
+    def __init__(self, src, dst, normals, max_distance, tukey, grid, k=4, margin=1.5):
+        self.grid = PointGrid.build(dst) if grid is None else grid
+        self.src = np.ascontiguousarray(src[self.grid.cell_order(src)])  # memory order
+        n = len(src)
+        self.plane = normals is not None
+        normals = np.zeros((1, 3)) if normals is None else normals[self.grid.order]
+        self.normals = np.ascontiguousarray(normals, dtype=np.float64)
+        self.ref, self.dk = np.empty((n, 3)), np.empty(n)
+        self.cand = np.empty((n, k), dtype=np.int64)
+        self.near, self.best = np.empty(n), np.empty(n, dtype=np.int64)
+        self.max_distance, self.reach = float(max_distance), float(margin * max_distance)
+        self.tukey = 0.0 if tukey is None else float(tukey)
+        self.fresh, self.queried = True, 0
+        self.kernel = _grid.kernels().icp_pass
+
+    def run(self, m: np.ndarray) -> np.ndarray:
+        mom = np.empty(_grid.kernels().MOMENTS)
+        rot, trans = np.ascontiguousarray(m[:3, :3]), np.ascontiguousarray(m[:3, 3])
+        self.queried += self.kernel(
+            self.src, rot, trans, *self.grid.arrays, self.normals, self.ref, self.cand, self.dk,
+            self.fresh, self.reach, self.max_distance, self.plane, self.tukey, self.near,
+            self.best, mom,
+        )  # fmt: skip
+        self.fresh = False
+        return mom
 
 
-def _rmse(corr) -> float:
-    d = corr[2]
-    return float(np.sqrt(np.mean(d * d))) if len(d) else 0.0
+class _ReferencePasses:
+    """Correspondence passes by a fresh ``cKDTree`` query of every point and numpy sums."""
+
+    def __init__(self, src, dst, normals, max_distance, tukey):
+        self.src, self.dst, self.normals = src, dst, normals
+        self.tree, self.max_distance, self.tukey = cKDTree(dst), float(max_distance), tukey
+        self.queried = 0
+
+    def run(self, m: np.ndarray) -> np.ndarray:
+        moved = apply_rigid(m, self.src)
+        self.queried += len(moved)
+        dist, idx = self.tree.query(moved, distance_upper_bound=self.max_distance)
+        sel = np.flatnonzero(np.isfinite(dist))
+        n = None if self.normals is None else self.normals[idx[sel]]
+        return icp_moments(moved[sel], self.dst[idx[sel]], dist[sel], n, self.tukey)
 
 
-def _rigid_step(p: np.ndarray, q: np.ndarray) -> np.ndarray | None:
-    fit = umeyama(p, q)
+def icp_moments(
+    p: np.ndarray,
+    q: np.ndarray,
+    dist: np.ndarray,
+    normals: np.ndarray | None = None,
+    tukey: float | None = None,
+) -> np.ndarray:
+    """The moments of correspondences ``p -> q (K, 3)`` at distances ``dist (K,)`` (layout in
+    :mod:`mirascene.evaluate.kernels`): point-to-point ones, or point-to-plane ones when the
+    targets' ``normals (K, 3)`` are given (zero normals skipped, Tukey weights of width
+    ``tukey``). The numpy reference of the compiled pass's sums."""
+    mom = np.zeros(61)
+    mom[0], mom[1] = len(p), float(dist @ dist)
+    if normals is None:
+        mom[2:5], mom[5:8] = p.sum(0), q.sum(0)
+        mom[8:17] = (p.T @ q).ravel()
+        mom[17] = float((p * p).sum())
+        return mom
+    keep = np.abs(normals).sum(1) > 0
+    p, q, n = p[keep], q[keep], normals[keep]
+    r = np.einsum("ij,ij->i", p - q, n)
+    w = np.ones_like(r)
+    if tukey:
+        w = np.where(np.abs(r) < tukey, (1 - (r / tukey) ** 2) ** 2, 0.0)
+    jac = np.concatenate([np.cross(p, n), n], axis=1)
+    mom[18] = len(p)
+    mom[19:55] = (jac.T @ (jac * w[:, None])).ravel()
+    mom[55:61] = -(jac.T @ (w * r))
+    return mom
+
+
+def _fitness(mom, src) -> float:
+    return float(mom[0]) / max(len(src), 1)
+
+
+def _rmse(mom) -> float:
+    return float(np.sqrt(mom[1] / mom[0])) if mom[0] > 0 else 0.0
+
+
+def _rigid_step(mom: np.ndarray) -> np.ndarray | None:
+    n = mom[0]
+    mu_p, mu_q = mom[2:5] / n, mom[5:8] / n
+    cov = mom[8:17].reshape(3, 3).T / n - np.outer(mu_q, mu_p)  # sum (q - mu_q)(p - mu_p)^T / n
+    fit = similarity_from_moments(n, mu_p, mu_q, mom[17] / n - mu_p @ mu_p, cov)
     if bool(fit.degenerate):
         return None
     m = np.eye(4)
     m[:3, :3] = fit.rotation
-    m[:3, 3] = q.mean(0) - fit.rotation @ p.mean(0)
+    m[:3, 3] = mu_q - fit.rotation @ mu_p
     return m
 
 
-def _plane_step(p, q, n, tukey) -> np.ndarray | None:
-    keep = np.abs(n).sum(1) > 0
-    p, q, n = p[keep], q[keep], n[keep]
-    if len(p) < 6:
+def _plane_step(mom: np.ndarray) -> np.ndarray | None:
+    if mom[18] < 6:
         return None
-    r = np.einsum("ij,ij->i", p - q, n)
-    w = np.ones_like(r)
-    if tukey is not None:
-        w = np.where(np.abs(r) < tukey, (1 - (r / tukey) ** 2) ** 2, 0.0)
-    jac = np.concatenate([np.cross(p, n), n], axis=1)
-    a = jac.T @ (jac * w[:, None])
-    b = -(jac.T @ (w * r))
-    x = np.linalg.lstsq(a, b, rcond=None)[0]
+    x = np.linalg.lstsq(mom[19:55].reshape(6, 6), mom[55:61], rcond=None)[0]
     if not np.isfinite(x).all():
         return None
     m = np.eye(4)
@@ -249,11 +321,6 @@ def _euler_zyx(angles: np.ndarray) -> np.ndarray:
 def apply_rigid(m: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``(N, 3)`` points moved by the 4x4 rigid matrix ``m``: ``x -> R x + t``."""
     return points @ m[:3, :3].T + m[:3, 3]
-
-
-def spatial_order(points: np.ndarray) -> np.ndarray:
-    """A permutation putting nearby points next to each other (the k-d tree's leaf order)."""
-    return cKDTree(points).indices if len(points) > 64 else np.arange(len(points))
 
 
 def stride_subsample(points: np.ndarray, count: int) -> np.ndarray:

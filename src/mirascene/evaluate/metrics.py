@@ -25,9 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.spatial import ConvexHull, QhullError, cKDTree
+from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.distance import cdist
 
+from mirascene.evaluate.grid import nearest
 from mirascene.evaluate.icp import icp_point_to_point
 from mirascene.geometry.transforms import rotation_angle
 from mirascene.geometry.types import Sim3
@@ -121,13 +122,14 @@ class NearestDistances:
 
 def nearest_distances(a: np.ndarray, b: np.ndarray) -> NearestDistances:
     """Both ways' nearest-neighbour distances of ``a (..., N, 3)`` and ``b (..., M, 3)`` (same
-    leading dimensions), by k-d trees (``scipy.spatial.cKDTree``)."""
+    leading dimensions), exact: on uniform grids (:func:`mirascene.evaluate.grid.nearest`; k-d trees
+    without numba)."""
     lead, a2, b2 = _pairs(a, b)
     fwd = np.empty(a2.shape[:2])
     bwd = np.empty(b2.shape[:2])
     for i, (x, y) in enumerate(zip(a2, b2)):
-        fwd[i] = cKDTree(y).query(x)[0]
-        bwd[i] = cKDTree(x).query(y)[0]
+        fwd[i] = nearest(x, y)
+        bwd[i] = nearest(y, x)
     return NearestDistances(fwd.reshape(lead + fwd.shape[1:]), bwd.reshape(lead + bwd.shape[1:]))
 
 

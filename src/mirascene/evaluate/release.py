@@ -39,6 +39,7 @@ from dataclasses import replace
 import numpy as np
 
 from mirascene.evaluate.alignment import _per_axis, posed_samples
+from mirascene.evaluate.grid import bounds
 from mirascene.evaluate.icp import apply_rigid, icp_point_to_point
 from mirascene.evaluate.metrics import (
     SurfaceSamples,
@@ -102,7 +103,7 @@ def isotropic(points: np.ndarray) -> np.ndarray:
     """``(points - c) * 2 / L``: the box centre ``c`` at the origin and the box's longest side
     ``L`` scaled to 2 (the same factor on every axis)."""
     points = np.asarray(points, dtype=np.float64)
-    lo, hi = points.min(0), points.max(0)
+    lo, hi = bounds(points)
     return (points - (lo + hi) / 2) * (2.0 / max(float((hi - lo).max()), 1e-8))
 
 

@@ -25,15 +25,14 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from mirascene.evaluate.grid import PointGrid, bounds
 from mirascene.evaluate.icp import (
     IcpResult,
     apply_rigid,
     estimate_normals,
     icp_point_to_plane,
     icp_point_to_point,
-    spatial_order,
     stride_subsample,
     trimmed_chamfer,
     voxel_downsample,
@@ -89,7 +88,7 @@ def robust_icp(
     up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=np.float64)
     up = up / np.linalg.norm(up)
     both = np.concatenate([src, dst])
-    lo, hi = both.min(0), both.max(0)
+    lo, hi = bounds(both)
     centre, extent = (lo + hi) / 2, float((hi - lo).max())
     extent = extent if extent > 1e-12 else 1.0
     src, dst = (src - centre) / extent, (dst - centre) / extent
@@ -110,7 +109,7 @@ def robust_icp(
     ranked = np.argsort(scores, kind="stable")[: cfg.top_k]
 
     src_down, dst_down = voxel_downsample(src, vox), voxel_downsample(dst, vox)
-    down_tree = cKDTree(dst_down)
+    down_grid = PointGrid.build(dst_down)
     seed_it = max(10, cfg.iterations // 4)
     coarse_it = max(10, cfg.iterations // 2)
     fine_it = max(10, cfg.iterations - coarse_it)
@@ -118,22 +117,20 @@ def robust_icp(
     best, best_score, best_yaw = None, np.inf, 0.0
     for i in ranked:
         res = icp_point_to_point(
-            src_down, dst_down, radius, inits[i], seed_it, cfg.tolerance, down_tree
+            src_down, dst_down, radius, inits[i], seed_it, cfg.tolerance, down_grid
         )
         if _score(res, vox) < best_score:
             best, best_score, best_yaw = res, _score(res, vox), float(np.degrees(angles[i]))
     coarse = icp_point_to_point(
-        src_down, dst_down, radius, best.matrix, coarse_it, cfg.tolerance, down_tree
+        src_down, dst_down, radius, best.matrix, coarse_it, cfg.tolerance, down_grid
     )
 
     normals = target_normals
     if normals is None:
         normals = estimate_normals(dst, cfg.normal_neighbours, 3 * vox)
     normals = np.asarray(normals, dtype=np.float64)
-    order = spatial_order(dst)  # cache-friendly queries; the result does not depend on it
     usable = normals.shape == dst.shape and (np.abs(normals).sum(1) > 0).mean() > 0.5
-    dst, normals = dst[order], normals[order] if usable else normals
-    tree = cKDTree(dst)
+    full_grid = PointGrid.build(dst)
     fine_src = src if cfg.fine_points is None else stride_subsample(src, cfg.fine_points)
     if usable:
         fine = icp_point_to_plane(
@@ -145,11 +142,11 @@ def robust_icp(
             fine_it,
             cfg.tukey * vox,
             cfg.tolerance,
-            tree,
+            full_grid,
         )
     else:
         fine = icp_point_to_point(
-            fine_src, dst, 1.5 * vox, coarse.matrix, fine_it, cfg.tolerance, tree
+            fine_src, dst, 1.5 * vox, coarse.matrix, fine_it, cfg.tolerance, full_grid
         )
 
     for stage, res in (("fine", fine), ("coarse", coarse)):

@@ -23,6 +23,7 @@ __getattr__, __dir__, __all__ = lazy_exports(
         "closed_form": (
             "SimilarityBatch",
             "horn_similarity",
+            "similarity_from_moments",
             "umeyama",
         ),
         "correspondences": (

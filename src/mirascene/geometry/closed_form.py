@@ -62,6 +62,24 @@ def umeyama(
     xd = dst - mu_d[..., None, :]
     var_s = (wn @ (xs * xs))[..., 0, :].sum(-1)
     cov = np.swapaxes(xd * wn[..., 0, :, None], -1, -2) @ xs  # sum_i w_i y_i x_i^T / W
+    return similarity_from_moments(total, mu_s, mu_d, var_s, cov, rank_tol)
+
+
+def similarity_from_moments(
+    total: np.ndarray,
+    mu_s: np.ndarray,
+    mu_d: np.ndarray,
+    var_s: np.ndarray,
+    cov: np.ndarray,
+    rank_tol: float = 1e-9,
+) -> SimilarityBatch:
+    """:func:`umeyama`'s solution from the weighted moments of the pairs: ``total (...)``
+    ``= W``, means ``mu_s, mu_d (..., 3)``, ``var_s (...) = sum w |x|^2 / W`` and
+    ``cov (..., 3, 3) = sum w y x^T / W`` of the centred points (callers that accumulate the
+    moments in one pass, such as the ICP kernel, skip the point arrays)."""
+    total, mu_s, mu_d, var_s, cov = (
+        np.asarray(x, dtype=np.float64) for x in (total, mu_s, mu_d, var_s, cov)
+    )
     finite = np.isfinite(cov).all((-1, -2)) & np.isfinite(var_s)
     cov = np.where(finite[..., None, None], cov, 0.0)  # NaN / inf input: degenerate, no LinAlgError
     u, d, vt = np.linalg.svd(cov)
@@ -220,4 +238,4 @@ def _adjugate(a: np.ndarray) -> np.ndarray:
     return (_ADJ_SIGN * a[_ADJ_ENTRY] * _minors(a)[_ADJ_MINOR]).sum(1)
 
 
-__all__ = ["SimilarityBatch", "horn_similarity", "umeyama"]
+__all__ = ["SimilarityBatch", "horn_similarity", "similarity_from_moments", "umeyama"]
