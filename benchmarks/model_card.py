@@ -12,7 +12,10 @@ number beside its trivial peer measured in the same run.
    families and the rest. On each split ``validate_cogen`` gives the model's numbers and their
    peers on the same batch: occupancy IoU / the mean shape's; CCM L1 / that of ``C = 0``; pose
    box 3D-IoU (the pipeline's correspondence filters and RANSAC, failed fits scoring 0) / the
-   CCM-free pose (centroid, extent, upright rotation); and the share of failed fits.
+   CCM-free pose (centroid, extent, upright rotation); and the share of failed fits. The
+   held-out families hold few of those views (11 object views), so ``--held-out-views`` more
+   object views are made of the held-out families alone (seed ``HELD_OUT_SEED``, no family in
+   training) and validated the same way.
 3. End to end: ``--scenes`` demo scenes (seeds 0..n-1, held-out families only) reconstructed by
    ``mirascene.demos.scene.run_demo`` with the model and with the oracle (ground-truth CCM and
    occupancy
@@ -25,7 +28,7 @@ number beside its trivial peer measured in the same run.
 Writes ``benchmarks/results/model_card.json`` and prints Markdown tables.
 
     python benchmarks/model_card.py [--checkpoint DIR] [--scenes 10] [--train-count 256]
-        [--train-data DIR] [--threads 2]
+        [--train-data DIR] [--held-out-views 128] [--threads 2]
 """
 
 from __future__ import annotations
@@ -42,6 +45,9 @@ p.add_argument(
 )
 p.add_argument("--train-data", help="object views of the training set (default: generate them)")
 p.add_argument("--val-count", type=int, help="validation views of each kind (default: recorded)")
+p.add_argument(
+    "--held-out-views", type=int, default=128, help="object views of held-out families only"
+)
 p.add_argument("--work", help="where data and reconstructions go (default: a temp dir)")
 ARGS = p.parse_args()
 common.pin_threads(ARGS.threads)
@@ -67,6 +73,9 @@ from mirascene.train.validate import fit_mean_shape, validate_cogen
 from mirascene.vis.tables import markdown_table
 
 HIGHER = {"fscore", "iou_3d", "iou_2d"}
+HELD_OUT_SEED = 5
+"""Data-engine seed of the held-out-only object views (training used 1 and 2, validation 3
+and 4)."""
 DEMO_EVALUATION = EvaluationConfig(samples=256, emd_samples=16, silhouettes=False)
 """``run_demo``'s own scoring, unused here (the scenes are scored again with the paper's)."""
 
@@ -192,6 +201,16 @@ def main() -> None:
             row = validation_split(root, fam, exc, model, vae, shape)
             validation.append({"data": f"{kind} (seed {seeds[kind]})", "split": split, **row})
             print(f"validated {kind} / {split}: {row}", file=sys.stderr)
+    if ARGS.held_out_views > 0:
+        root = work / "val-held-out-objects"
+        if not (root / "dataset.json").is_file():
+            library = AssetLibrary(families=held_out)
+            generate("objects", root, ARGS.held_out_views, data_preset("tiny"), library,
+                     seed=HELD_OUT_SEED, progress=0)  # fmt: skip
+        row = validation_split(root, held_out, (), model, vae, shape)
+        data = f"objects, held-out families only (seed {HELD_OUT_SEED})"
+        validation.append({"data": data, "split": "held-out", **row})
+        print(f"validated held-out-only objects: {row}", file=sys.stderr)
     t_val = time.perf_counter() - t0
     scenes, summary = end_to_end(work)
 
