@@ -1,12 +1,12 @@
 """The uniform-grid nearest neighbours against ``scipy.spatial.cKDTree`` (the reference), and
-their helpers (cell sort, bounds) against numpy."""
+the grid layout (cell sort) against numpy."""
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
 from mirascene.evaluate import grid
-from mirascene.evaluate.grid import PointGrid, bounds, have_numba, knn, nearest
+from mirascene.evaluate.grid import PointGrid, have_numba, knn, nearest
 
 needs_numba = pytest.mark.skipif(not have_numba(), reason="numba is not installed")
 
@@ -80,15 +80,11 @@ def test_grid_layout(numba, monkeypatch):
     assert g.starts[-1] == len(target)
 
 
-def test_grid_rejects_bad_points_and_bounds_match_numpy():
+def test_grid_rejects_bad_points():
     with pytest.raises(ValueError, match="finite"):
         PointGrid.build(np.array([[0.0, 0, 0], [np.nan, 0, 0]]))
     with pytest.raises(ValueError, match=r"\(M >= 1, 3\)"):
         PointGrid.build(np.zeros((0, 3)))
-    pts = np.random.default_rng(5).normal(size=(1000, 3))
-    lo, hi = bounds(pts)
-    np.testing.assert_array_equal(lo, pts.min(0))
-    np.testing.assert_array_equal(hi, pts.max(0))
 
 
 @needs_numba

@@ -28,6 +28,13 @@ def test_reductions_match_numpy(n):
     np.testing.assert_allclose(quantiles(r, qs), np.quantile(r, qs), rtol=1e-12)
 
 
+def test_column_extent_batched():
+    x = np.random.default_rng(0).standard_normal((4, 2, 50, 3))
+    lo, hi = column_extent(x)
+    np.testing.assert_array_equal(lo, x.min(-2))
+    np.testing.assert_array_equal(hi, x.max(-2))
+
+
 def test_finite_rows():
     x = np.ones((5, 3))
     x[1, 0], x[2, 2], x[3, 1] = np.nan, np.inf, -np.inf

@@ -16,7 +16,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mirascene.assets.types import PosedObject
-from mirascene.evaluate.grid import bounds
 from mirascene.evaluate.metrics import (
     SurfaceSamples,
     aabb_iou,
@@ -26,6 +25,7 @@ from mirascene.evaluate.metrics import (
     sample_surface,
 )
 from mirascene.evaluate.robust_icp import RobustIcpConfig
+from mirascene.geometry.points import column_extent
 from mirascene.geometry.transforms import project_to_rotation
 from mirascene.geometry.types import PinholeCamera
 
@@ -80,7 +80,7 @@ def posed_samples(obj, count: int, seed: list[int]) -> SurfaceSamples:
 def _per_axis(points: np.ndarray, normals: np.ndarray | None = None):
     """Each axis into ``[-0.95, 0.95]`` (a flat axis only shifted); normals follow the
     inverse-transpose scaling."""
-    lo, hi = bounds(points)
+    lo, hi = column_extent(points)
     span = np.where(hi - lo > 0, hi - lo, 1.0)
     out = 1.9 * (points - lo) / span - 0.95
     if normals is None:

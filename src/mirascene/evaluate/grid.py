@@ -18,7 +18,9 @@ from functools import cache
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["PointGrid", "bounds", "have_numba", "knn", "nearest"]
+from mirascene.geometry.points import column_extent
+
+__all__ = ["PointGrid", "have_numba", "knn", "nearest"]
 
 _MAX_CELLS = 1 << 22
 
@@ -26,14 +28,6 @@ _MAX_CELLS = 1 << 22
 def have_numba() -> bool:
     """Whether numba is installed (then the grid kernels run; otherwise k-d trees do)."""
     return importlib.util.find_spec("numba") is not None
-
-
-def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(lo, hi)``, each ``(3,)``: the per-axis minimum and maximum of ``points (N, 3)``,
-    column by column (numpy's ``points.min(0)`` on an ``(N, 3)`` array is ~20x slower)."""
-    pts = np.asarray(points)
-    lo = np.array([pts[:, a].min() for a in range(pts.shape[1])])
-    return lo, np.array([pts[:, a].max() for a in range(pts.shape[1])])
 
 
 @cache
@@ -101,7 +95,7 @@ class PointGrid:
 def _bounds(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
     if have_numba():
         return kernels().bounds(pts)
-    return (*bounds(pts), bool(np.isfinite(pts).all()))
+    return (*column_extent(pts), bool(np.isfinite(pts).all()))
 
 
 def _dims(lo, hi, h) -> np.ndarray:

@@ -27,8 +27,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mirascene.evaluate import grid as _grid
-from mirascene.evaluate.grid import PointGrid, bounds
+from mirascene.evaluate.grid import PointGrid
 from mirascene.geometry.closed_form import similarity_from_moments
+from mirascene.geometry.points import column_extent
 from mirascene.geometry.types import Sim3
 
 __all__ = [
@@ -73,8 +74,8 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     if len(points) == 0 or not voxel > 0:
         return points.copy()
-    cells = np.floor((points - bounds(points)[0]) / voxel + 0.5).astype(np.int64)
-    dims = bounds(cells)[1] + 1
+    cells = np.floor((points - column_extent(points)[0]) / voxel + 0.5).astype(np.int64)
+    dims = column_extent(cells)[1] + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     sums = np.stack([np.bincount(inverse, points[:, i], len(counts)) for i in range(3)], 1)

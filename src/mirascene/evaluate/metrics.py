@@ -30,14 +30,14 @@ from scipy.spatial.distance import cdist
 
 from mirascene.evaluate.grid import nearest
 from mirascene.evaluate.icp import icp_point_to_point
+from mirascene.geometry.points import column_extent, column_mean
 from mirascene.geometry.transforms import rotation_angle
 from mirascene.geometry.types import Sim3
 
 
 def bounding_box(points: np.ndarray) -> np.ndarray:
     """Axis-aligned bounding box ``(..., 2, 3)`` of points ``(..., N, 3)``."""
-    points = np.asarray(points, dtype=np.float64)
-    return np.stack([points.min(-2), points.max(-2)], axis=-2)
+    return np.stack(column_extent(np.asarray(points, dtype=np.float64)), axis=-2)
 
 
 def aabb_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -224,7 +224,7 @@ def icp_rotation_error(
     d = float(diameter(gt)) if gt_diameter is None else float(gt_diameter)
     d = max(d, 1e-12)
     res = icp_point_to_point(
-        (pred - pred.mean(0)) / d, (gt - gt.mean(0)) / d, max_distance, None, iterations
+        (pred - column_mean(pred)) / d, (gt - column_mean(gt)) / d, max_distance, None, iterations
     )
     valid = res.fitness > 1e-4
     angle = float(np.degrees(rotation_angle(np.eye(3), res.rotation))) if valid else np.nan

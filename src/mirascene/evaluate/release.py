@@ -39,7 +39,6 @@ from dataclasses import replace
 import numpy as np
 
 from mirascene.evaluate.alignment import _per_axis, posed_samples
-from mirascene.evaluate.grid import bounds
 from mirascene.evaluate.icp import apply_rigid, icp_point_to_point
 from mirascene.evaluate.metrics import (
     SurfaceSamples,
@@ -47,6 +46,7 @@ from mirascene.evaluate.metrics import (
     earth_movers_distance,
     nearest_distances,
 )
+from mirascene.geometry.points import column_extent
 from mirascene.geometry.types import PinholeCamera, Sim3
 
 __all__ = [
@@ -103,7 +103,7 @@ def isotropic(points: np.ndarray) -> np.ndarray:
     """``(points - c) * 2 / L``: the box centre ``c`` at the origin and the box's longest side
     ``L`` scaled to 2 (the same factor on every axis)."""
     points = np.asarray(points, dtype=np.float64)
-    lo, hi = bounds(points)
+    lo, hi = column_extent(points)
     return (points - (lo + hi) / 2) * (2.0 / max(float((hi - lo).max()), 1e-8))
 
 

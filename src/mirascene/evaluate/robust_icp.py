@@ -26,7 +26,7 @@ from typing import Literal
 
 import numpy as np
 
-from mirascene.evaluate.grid import PointGrid, bounds
+from mirascene.evaluate.grid import PointGrid
 from mirascene.evaluate.icp import (
     IcpResult,
     apply_rigid,
@@ -38,6 +38,7 @@ from mirascene.evaluate.icp import (
     voxel_downsample,
 )
 from mirascene.evaluate.settings import RobustIcpConfig
+from mirascene.geometry.points import column_extent, column_mean
 from mirascene.geometry.transforms import axis_angle_to_matrix, project_to_rotation
 from mirascene.geometry.types import Sim3
 
@@ -88,14 +89,14 @@ def robust_icp(
     up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=np.float64)
     up = up / np.linalg.norm(up)
     both = np.concatenate([src, dst])
-    lo, hi = bounds(both)
+    lo, hi = column_extent(both)
     centre, extent = (lo + hi) / 2, float((hi - lo).max())
     extent = extent if extent > 1e-12 else 1.0
     src, dst = (src - centre) / extent, (dst - centre) / extent
     cfg, vox = config, config.voxel
 
     angles = 2 * np.pi * np.arange(cfg.yaw_candidates) / cfg.yaw_candidates
-    mu_s, mu_d = src.mean(0), dst.mean(0)
+    mu_s, mu_d = column_mean(src), column_mean(dst)
     inits = []
     for a in angles:  # the joint box centre is the origin here: "box" seeds are pure rotations
         m = np.eye(4)

@@ -33,9 +33,9 @@ def column_mean(x: np.ndarray) -> np.ndarray:
 
 
 def column_extent(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(x.min(0), x.max(0))``."""
-    planar = np.ascontiguousarray(x.T)
-    return planar.min(1), planar.max(1)
+    """``(x.min(-2), x.max(-2))`` for ``x (..., N, 3)``: each ``(..., 3)``."""
+    planar = np.ascontiguousarray(np.moveaxis(x, -1, 0))  # (3, ..., N)
+    return np.moveaxis(planar.min(-1), 0, -1), np.moveaxis(planar.max(-1), 0, -1)
 
 
 def quantiles(x: np.ndarray, qs: tuple[float, ...]) -> np.ndarray:
