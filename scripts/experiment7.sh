@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# docs/training-notes.md, experiment 7: 3,000 more pre-training steps of the shipped tiny-ccm
+# (object views), then 500 fine-tuning steps (scene views), with train_tiny.sh's flags; then
+# the checkpoint is shipped into WORK/ship and measured by benchmarks/model_card.py.
+# Usage: bash scripts/experiment7.sh [WORK]   (default /tmp/exp7; ~26 min on 2 cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export PATH=$PWD/.venv/bin:$PATH
+W=${1:-/tmp/exp7}
+HELD=(chair lamp mug vase duck)
+t0=$SECONDS; stamp() { echo "[$((SECONDS - t0)) s] $*"; }
+stamp data
+[ -f $W/objects/index/00000-of-00001.jsonl ] || OMP_NUM_THREADS=1 mira-scene data objects --preset tiny --quiet --seed 1 --count 6000 --exclude-families "${HELD[@]}" --out $W/objects &
+[ -f $W/scenes/index/00000-of-00001.jsonl ] || OMP_NUM_THREADS=1 mira-scene data scenes --preset tiny --quiet --seed 2 --count 600 --exclude-families "${HELD[@]}" --out $W/scenes &
+wait
+[ -f $W/val-objects/index/00000-of-00001.jsonl ] || mira-scene data objects --preset tiny --quiet --seed 3 --count 64 --out $W/val-objects
+[ -f $W/val-scenes/index/00000-of-00001.jsonl ] || mira-scene data scenes --preset tiny --quiet --seed 4 --count 16 --out $W/val-scenes
+export OMP_NUM_THREADS=2
+stamp pretrain
+resume=(); [ -f $W/pretrain/state.pt ] && resume=(--resume)
+[ -f $W/pretrain/finished ] || { mira-scene train --quiet --out $W/pretrain --steps 3000 "${resume[@]}" \
+    --preset tiny --stage pretrain --layout ccm --data $W/objects --val-data $W/val-objects \
+    --vae src/mirascene/weights/tiny-ccm/vae --init src/mirascene/weights/tiny-ccm \
+    --batch-size 16 --lr 6e-4 --final-lr 6e-4 --warmup-steps 200 --ema-decay 0.999 --ema-warmup --compile-blocks \
+    --val-samples 16 --val-every 1000 --checkpoint-every 250 --log-every 25 && touch $W/pretrain/finished; }
+stamp finetune
+resume=(); [ -f $W/finetune/state.pt ] && resume=(--resume)
+[ -f $W/finetune/finished ] || { mira-scene train --quiet --out $W/finetune --steps 500 "${resume[@]}" \
+    --preset tiny --stage finetune --layout ccm --data $W/scenes --val-data $W/val-scenes --init $W/pretrain \
+    --vae src/mirascene/weights/tiny-ccm/vae \
+    --batch-size 16 --lr 3e-4 --final-lr 3e-4 --warmup-steps 50 --ema-decay 0.99 --ema-warmup --compile-blocks \
+    --val-samples 16 --val-every 250 --checkpoint-every 250 --log-every 25 && touch $W/finetune/finished; }
+stamp ship
+mkdir -p $W/ship && cp src/mirascene/weights/tiny-ccm/training.json $W/ship/  # the VAE's record
+python scripts/ship_checkpoint.py $W $W/ship --steps 25 --guidance-scale 5 --layout-temperature 0
+stamp model_card
+python benchmarks/model_card.py --checkpoint $W/ship --threads 2 --work $W/card --out $W/model_card.json
+stamp done
