@@ -64,6 +64,35 @@ def test_uniform_over_families():
     assert 70 < counts["box"] < 130  # binomial(200, 0.5): 6 sigma band
 
 
+def test_family_weights_set_the_draw_frequencies():
+    """Weight 3 for box against 1 for bowl: box in 3/4 of the draws (binomial, 6 sigma band);
+    a zero weight never draws; bad weights fail with the family named."""
+    lib = AssetLibrary(sources=("procedural",), families=("box", "bowl"), family_weights={"box": 3})
+    rng = np.random.default_rng(0)
+    boxes = sum(lib.sample(rng).family == "box" for _ in range(400))
+    assert abs(boxes - 300) < 6 * np.sqrt(400 * 0.75 * 0.25)
+    never = AssetLibrary(
+        sources=("procedural",), families=("box", "bowl"), family_weights={"bowl": 0}
+    )
+    assert {never.sample(rng).family for _ in range(50)} == {"box"}
+    with pytest.raises(ValueError, match="chair"):
+        AssetLibrary(sources=("procedural",), families=("box",), family_weights={"chair": 2})
+    with pytest.raises(ValueError, match=">= 0"):
+        AssetLibrary(sources=("procedural",), family_weights={"box": -1})
+    with pytest.raises(ValueError, match="nothing to draw"):
+        AssetLibrary(sources=("procedural",), families=("box",), family_weights={"box": 0})
+
+
+def test_no_weights_keep_the_seeded_draws():
+    """Without weights the draws are those of before the option (integers, not choice)."""
+    a = AssetLibrary(sources=("procedural",), seed=5)
+    b = AssetLibrary(sources=("procedural",), seed=5, family_weights={})
+    rng = np.random.default_rng(7)
+    expected = [a.families[int(rng.integers(len(a.families)))] for _ in range(1)]
+    assert b.sample(np.random.default_rng(7)).family == expected[0]
+    assert [a.sample().name for _ in range(5)] == [b.sample().name for _ in range(5)]
+
+
 def test_get_procedural_matches_sample():
     lib = AssetLibrary(sources=("procedural",), seed=2)
     a = lib.sample()

@@ -145,6 +145,24 @@ def test_data_objects_command(tmp_path, capsys):
     assert "image_size must be >= 16" in capsys.readouterr().err
 
 
+def test_data_family_weights(tmp_path):
+    """``--family-weights box=0`` draws no box and is recorded in ``dataset.json``; a
+    malformed weight is a usage error."""
+    import json
+
+    from mirascene.cli import main
+
+    out = tmp_path / "objects"
+    args = ["data", "objects", "--out", str(out), "--count", "4", "--preset", "tiny", "--quiet"]
+    fams = ["--sources", "procedural", "--families", "box", "bowl"]
+    assert main([*args, *fams, "--family-weights", "box=0"]) == 0
+    assert {e["family"] for e in read_index(out)} == {"bowl"}
+    assert json.loads((out / "dataset.json").read_text())["family_weights"] == {"box": 0.0}
+    for bad in ("box", "box=-1", "box=x"):
+        with pytest.raises(SystemExit):
+            main([*args, "--out", str(tmp_path / "x"), *fams, "--family-weights", bad])
+
+
 def test_reruns_refuse_other_datasets_and_shards_must_be_complete(tmp_path):
     out = tmp_path / "d"
     generate("objects", out, 2, CFG, LIB, seed=0, progress=False)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import functools
 import os
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 
@@ -58,6 +58,8 @@ class AssetLibrary:
         margin: canonical normalisation margin of every asset.
         cache_size: loaded pybullet meshes kept in an LRU cache.
         pybullet_dir: a ``pybullet_data`` directory; None finds the installed one.
+        family_weights: relative draw weight of named families in :meth:`sample` (the others
+            weigh 1); None or empty draws every family equally (the seeded draws of before).
 
     Raises:
         ValueError: for an unknown source or family name (a typo in a held-out list would
@@ -73,6 +75,7 @@ class AssetLibrary:
         margin: float = 0.02,
         cache_size: int = 256,
         pybullet_dir: str | os.PathLike | None = None,
+        family_weights: Mapping[str, float] | None = None,
     ) -> None:
         self.sources = tuple(sources)
         unknown = sorted(set(self.sources) - set(SOURCES))
@@ -108,6 +111,18 @@ class AssetLibrary:
         self._members = keep
         self.families: tuple[str, ...] = tuple(sorted(keep))
         """The families of this library, sorted."""
+        weights = dict(family_weights or {})
+        stray = sorted(set(weights) - set(self.families))
+        if stray:
+            raise ValueError(f"family weights for families not in this library: {stray}")
+        if not all(w >= 0 and np.isfinite(w) for w in weights.values()):
+            raise ValueError(f"family weights must be finite and >= 0, got {weights}")
+        self.family_weights: dict[str, float] = {k: float(v) for k, v in sorted(weights.items())}
+        """The draw weights given (families not named weigh 1)."""
+        p = np.array([self.family_weights.get(f, 1.0) for f in self.families])
+        if weights and not p.sum() > 0:
+            raise ValueError("family weights leave nothing to draw")
+        self._family_p = p / p.sum() if weights else None
         self._refs = {r.name: r for by in keep.values() for r in by.get("pybullet") or ()}
         self._load = functools.lru_cache(maxsize=cache_size)(self._load_uncached)
         self._rng = np.random.default_rng(seed)
@@ -134,7 +149,8 @@ class AssetLibrary:
         return Asset(a.name, a.family, a.source, a.licence, a.mesh.copy()) if copy else a
 
     def sample(self, rng: np.random.Generator | None = None) -> Asset:
-        """One asset: a family uniformly, a source of it uniformly, then an asset uniformly.
+        """One asset: a family uniformly (or by :attr:`family_weights`), a source of it
+        uniformly, then an asset uniformly.
         A mesh file that cannot be read is skipped (recorded in :attr:`unreadable`, with a
         warning) and the draw goes on from the same generator, so the sequence stays seeded.
 
@@ -143,7 +159,10 @@ class AssetLibrary:
         """
         g = self._rng if rng is None else rng
         for _ in range(1000):
-            family = self.families[int(g.integers(len(self.families)))]
+            if self._family_p is None:
+                family = self.families[int(g.integers(len(self.families)))]
+            else:
+                family = self.families[int(g.choice(len(self.families), p=self._family_p))]
             by_source = self._members[family]
             source = sorted(by_source)[int(g.integers(len(by_source)))]
             if source == "procedural":

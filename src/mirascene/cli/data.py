@@ -56,6 +56,14 @@ def register(sub) -> None:
         p.add_argument(
             "--exclude-families", nargs="+", default=[], metavar="F", help="hold these out"
         )
+        p.add_argument(
+            "--family-weights",
+            nargs="+",
+            type=family_weight,
+            default=[],
+            metavar="F=W",
+            help="draw family F with relative weight W (the others weigh 1)",
+        )
         if kind == "scenes":
             p.add_argument(
                 "--no-cases", action="store_true", help="do not write case folders (cases/)"
@@ -74,6 +82,18 @@ def register(sub) -> None:
     pv.set_defaults(run=run_preview)
 
 
+def family_weight(text: str) -> tuple[str, float]:
+    """``F=W`` -> ``(F, W)`` for ``--family-weights``."""
+    name, sep, value = text.partition("=")
+    try:
+        weight = float(value)
+    except ValueError:
+        weight = float("nan")
+    if not sep or not name or not weight >= 0:
+        raise argparse.ArgumentTypeError(f"expected FAMILY=WEIGHT with WEIGHT >= 0, got {text!r}")
+    return name, weight
+
+
 def run_generate(args: argparse.Namespace) -> int:
     from mirascene.assets import AssetLibrary
     from mirascene.data.generate import generate
@@ -84,6 +104,7 @@ def run_generate(args: argparse.Namespace) -> int:
         sources=tuple(args.sources),
         families=args.families,
         exclude_families=tuple(args.exclude_families),
+        family_weights=dict(args.family_weights),
     )
     if library.pybullet_missing:
         print(

@@ -146,6 +146,7 @@ def generate(
         "count": count,
         "config": asdict(cfg),
         "families": list(library.families),
+        **({"family_weights": library.family_weights} if library.family_weights else {}),
         "pybullet_data": library.pybullet_missing or "present",
     }
     _claim(out, manifest, shard)

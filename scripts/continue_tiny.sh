@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# docs/training-notes.md, experiment 7: 3,000 more pre-training steps of the shipped tiny-ccm
-# (object views), then 500 fine-tuning steps (scene views), with train_tiny.sh's flags; then
-# the checkpoint is shipped into WORK/ship and measured by benchmarks/model_card.py.
-# Usage: bash scripts/experiment7.sh [WORK]   (default /tmp/exp7; ~26 min on 2 cores)
+# docs/training-notes.md, experiments 7 and 8: 3,000 more pre-training steps of the shipped
+# tiny-ccm (object views), then 500 fine-tuning steps (scene views), with train_tiny.sh's flags;
+# then the checkpoint is shipped into WORK/ship and measured by benchmarks/model_card.py.
+# Usage: [FAMILY_WEIGHTS="F=W ..."] bash scripts/continue_tiny.sh [WORK]   (~26 min on 2 cores)
+#   experiment 7: bash scripts/continue_tiny.sh /tmp/exp7
+#   experiment 8: FAMILY_WEIGHTS="random_urdf=25" bash scripts/continue_tiny.sh /tmp/exp8
+#   (the object views' family draw weights, mira-scene data --family-weights; default: equal)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH=$PWD/.venv/bin:$PATH
@@ -10,9 +13,10 @@ W=${1:-/tmp/exp7}
 HELD=(chair lamp mug vase duck)
 t0=$SECONDS; stamp() { echo "[$((SECONDS - t0)) s] $*"; }
 stamp data
-[ -f $W/objects/index/00000-of-00001.jsonl ] || OMP_NUM_THREADS=1 mira-scene data objects --preset tiny --quiet --seed 1 --count 6000 --exclude-families "${HELD[@]}" --out $W/objects &
-[ -f $W/scenes/index/00000-of-00001.jsonl ] || OMP_NUM_THREADS=1 mira-scene data scenes --preset tiny --quiet --seed 2 --count 600 --exclude-families "${HELD[@]}" --out $W/scenes &
-wait
+[ -f $W/objects/index/00000-of-00001.jsonl ] || OMP_NUM_THREADS=1 mira-scene data objects --preset tiny --quiet --seed 1 --count 6000 --exclude-families "${HELD[@]}" ${FAMILY_WEIGHTS:+--family-weights $FAMILY_WEIGHTS} --out $W/objects & a=$!
+[ -f $W/scenes/index/00000-of-00001.jsonl ] || OMP_NUM_THREADS=1 mira-scene data scenes --preset tiny --quiet --seed 2 --count 600 --exclude-families "${HELD[@]}" --out $W/scenes & b=$!
+wait ${a:-} || { echo "object views failed" >&2; exit 1; }  # set -e does not see jobs
+wait ${b:-} || { echo "scene views failed" >&2; exit 1; }
 [ -f $W/val-objects/index/00000-of-00001.jsonl ] || mira-scene data objects --preset tiny --quiet --seed 3 --count 64 --out $W/val-objects
 [ -f $W/val-scenes/index/00000-of-00001.jsonl ] || mira-scene data scenes --preset tiny --quiet --seed 4 --count 16 --out $W/val-scenes
 export OMP_NUM_THREADS=2
