@@ -17,9 +17,10 @@ Two strategies give the same hits (tested), at different costs:
   id, one Embree scene built per view, one cast of every pixel;
 - ``instanced``: each item cast alone against its *canonical* mesh, rays mapped into its frame
   (``o = S^-1(0)``, ``d' = R^T d``), only the pixels of its projected bounding box; the nearest
-  float64 depth wins per pixel. The Embree scene of a mesh is built once and kept by trimesh on
-  the mesh (``mesh.ray``), so views of the same assets skip the build (about 1 us per face in
-  embreex), and the per-item casts are the amodal masks as well.
+  float64 depth wins per pixel. The Embree scene of a mesh is built once and kept on the mesh
+  (``mesh.ray``, all scenes on one Embree device: :func:`_embree`), so views of the same assets
+  skip the build (about 1 us per face in embreex), and the per-item casts are the amodal masks
+  as well.
 
 References: Moller & Trumbore, "Fast, minimum storage ray-triangle intersection", JGT 1997;
 Wald et al., "Embree: a kernel framework for efficient CPU ray tracing", SIGGRAPH 2014.
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cache
 from typing import Literal
 
 import numpy as np
@@ -114,14 +116,52 @@ def _assemble(items: Sequence[PosedObject]) -> _SceneMesh:
     )
 
 
-def _intersector(mesh):
-    """trimesh's Embree intersector of ``mesh`` in its own frame. trimesh attaches one to every
-    mesh (``mesh.ray``) and caches its Embree scene on the mesh's content hash, so it is
-    reused across views; a mesh built with ``use_embree=False`` gets a fresh one."""
+@cache
+def _embree():
+    """``(RayMeshIntersector subclass, device)``: one Embree device for every scene of the
+    process. trimesh builds each mesh's scene on a device of its own, and embreex crashed (a
+    segmentation fault in scene construction) once a few hundred such scenes were alive at
+    once, e.g. the data engine's cache of pybullet meshes; one device holds thousands."""
+    from embreex import rtcore, rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+    from trimesh import caching
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-    ray = getattr(mesh, "ray", None)
-    return ray if isinstance(ray, RayMeshIntersector) else RayMeshIntersector(mesh)
+    device = rtcore.EmbreeDevice()
+
+    class Scene:
+        """An Embree scene of a mesh on the shared device, in trimesh's precision frame
+        (vertices shifted to their minimum and scaled by ``scale``; rays likewise)."""
+
+        def __init__(self, vertices, faces, scale):
+            v = np.array(vertices, dtype=np.float64)
+            self.origin, self.scale = v.min(axis=0), float(scale)
+            self.scene = rtcore_scene.EmbreeScene(device)
+            v = ((v - self.origin) * self.scale).astype(np.float32)
+            TriangleMesh(scene=self.scene, vertices=v, indices=np.asarray(faces, dtype=np.int32))
+
+        def run(self, origins, directions, **kwargs):
+            o = (np.array(origins, dtype=np.float64) - self.origin) * self.scale
+            return self.scene.run(o.astype(np.float32), directions.astype(np.float32), **kwargs)
+
+    class SharedDeviceIntersector(RayMeshIntersector):
+        """trimesh's Embree intersector, its scene on the shared device."""
+
+        @caching.cache_decorator
+        def _scene(self):
+            return Scene(self.mesh.vertices, self.mesh.faces, self._scale)
+
+    return SharedDeviceIntersector, device
+
+
+def _intersector(mesh):
+    """The Embree intersector of ``mesh`` in its own frame, on the shared device
+    (:func:`_embree`). It replaces trimesh's ``mesh.ray`` and caches its scene on the mesh's
+    content hash, so it is reused across views."""
+    kind = _embree()[0]
+    if not isinstance(getattr(mesh, "ray", None), kind):
+        mesh.ray = kind(mesh)
+    return mesh.ray
 
 
 def _cast_alone(item: PosedObject, dirs: np.ndarray) -> np.ndarray:
@@ -140,10 +180,9 @@ def _cast_combined(scene: _SceneMesh, dirs: np.ndarray) -> np.ndarray:
     if len(scene.faces) == 0:
         return np.full(len(dirs), -1, dtype=np.int64)
     import trimesh
-    from trimesh.ray.ray_pyembree import RayMeshIntersector
 
     mesh = trimesh.Trimesh(scene.vertices, scene.faces, process=False, validate=False)
-    hit = RayMeshIntersector(mesh).intersects_first(np.zeros_like(dirs), dirs)
+    hit = _embree()[0](mesh).intersects_first(np.zeros_like(dirs), dirs)
     return np.asarray(hit, dtype=np.int64)
 
 
