@@ -44,6 +44,10 @@ __all__ = [
 ]
 
 
+MOMENTS = 61
+"""Length of a pass's moments vector (layout in :mod:`mirascene.evaluate.kernels`)."""
+
+
 @dataclass(frozen=True)
 class IcpResult:
     """A rigid transform ``x -> R x + t`` found by ICP, with its final correspondence stats."""
@@ -218,7 +222,7 @@ class _CompiledPasses:
         self.kernel = _grid.kernels().icp_pass
 
     def run(self, m: np.ndarray) -> np.ndarray:
-        mom = np.empty(_grid.kernels().MOMENTS)
+        mom = np.empty(MOMENTS)
         rot, trans = np.ascontiguousarray(m[:3, :3]), np.ascontiguousarray(m[:3, 3])
         self.queried += self.kernel(
             self.src, rot, trans, *self.grid.arrays, self.normals, self.ref, self.cand, self.dk,
@@ -257,7 +261,7 @@ def icp_moments(
     :mod:`mirascene.evaluate.kernels`): point-to-point ones, or point-to-plane ones when the
     targets' ``normals (K, 3)`` are given (zero normals skipped, Tukey weights of width
     ``tukey``). The numpy reference of the compiled pass's sums."""
-    mom = np.zeros(61)
+    mom = np.zeros(MOMENTS)
     mom[0], mom[1] = len(p), float(dist @ dist)
     if normals is None:
         mom[2:5], mom[5:8] = p.sum(0), q.sum(0)

@@ -10,18 +10,17 @@ Grid layout (:class:`mirascene.evaluate.grid.PointGrid`): ``points (M, 3)`` sort
 cell ``(i, j, l)`` of side ``h`` at ``origin + h (i, j, l)`` holding
 ``points[starts[c] : starts[c + 1]]`` for ``c = (i dims_1 + j) dims_2 + l``.
 
-Moments of a pass (``moments (60,)``): ``[0]`` correspondences, ``[1]`` sum of their squared
-distances; point-to-point: ``[2:5]`` sum p, ``[5:8]`` sum q, ``[8:17]`` sum ``p_a q_b`` at
-``3 a + b``, ``[17]`` sum ``|p|^2``; point-to-plane: ``[18]`` correspondences with a normal,
-``[19:55]`` ``J^T W J`` (6 x 6, row-major), ``[55:61]`` ``-J^T W r``.
+Moments of a pass (``moments (61,)``, :data:`mirascene.evaluate.icp.MOMENTS`): ``[0]``
+correspondences, ``[1]`` sum of their squared distances; point-to-point: ``[2:5]`` sum p,
+``[5:8]`` sum q, ``[8:17]`` sum ``p_a q_b`` at ``3 a + b``, ``[17]`` sum ``|p|^2``;
+point-to-plane: ``[18]`` correspondences with a normal, ``[19:55]`` ``J^T W J`` (6 x 6,
+row-major), ``[55:61]`` ``-J^T W r``.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
-
-MOMENTS = 61
 
 _jit = numba.njit(cache=True, nogil=True)
 
