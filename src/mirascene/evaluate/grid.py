@@ -63,14 +63,14 @@ class PointGrid:
         pts = np.ascontiguousarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
             raise ValueError(f"PointGrid needs points (M >= 1, 3), got {pts.shape}")
-        lo, hi, finite = _bounds(pts)
-        if not finite:
+        if not np.isfinite(pts).all():
             raise ValueError("PointGrid needs finite points")
+        lo, hi = column_extent(pts)
         extent = max(float((hi - lo).max()), 1e-12)
         if cell is None:
             guess = extent / max(np.cbrt(len(pts)), 1.0)
             dims = _dims(lo, hi, guess)
-            occupied = _count_distinct(_keys(pts, lo, guess, dims), int(np.prod(dims)))
+            occupied = np.count_nonzero(np.bincount(_keys(pts, lo, guess, dims)))
             cell = guess * np.sqrt(per_cell * occupied / len(pts))
         h = max(float(cell), extent * 1e-9)
         while np.prod(_dims(lo, hi, h).astype(float)) > _MAX_CELLS:
@@ -90,12 +90,6 @@ class PointGrid:
     def arrays(self) -> tuple:
         """``(points, origin, cell, dims, starts)``, the kernels' view of the grid."""
         return self.points, self.origin, self.cell, self.dims, self.starts
-
-
-def _bounds(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-    if have_numba():
-        return kernels().bounds(pts)
-    return (*column_extent(pts), bool(np.isfinite(pts).all()))
 
 
 def _dims(lo, hi, h) -> np.ndarray:
@@ -118,10 +112,6 @@ def _counting_sort(keys: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray
     order = np.argsort(keys, kind="stable")
     starts = np.concatenate([[0], np.cumsum(np.bincount(keys, minlength=cells))])
     return order, starts.astype(np.int64)
-
-
-def _count_distinct(keys: np.ndarray, cells: int) -> int:
-    return int(kernels().count_distinct(keys, cells)) if have_numba() else len(np.unique(keys))
 
 
 def knn(grid: PointGrid, queries: np.ndarray, k: int = 1, reach: float = np.inf):

@@ -300,33 +300,3 @@ def counting_sort(keys, cells):
         order[fill[keys[i]]] = i
         fill[keys[i]] += 1
     return order, starts
-
-
-@_jit
-def count_distinct(keys, cells):
-    """How many distinct values ``keys`` (in ``[0, cells)``) holds."""
-    seen = np.zeros(cells, dtype=np.bool_)
-    count = 0
-    for i in range(keys.shape[0]):
-        if not seen[keys[i]]:
-            seen[keys[i]] = True
-            count += 1
-    return count
-
-
-@_jit
-def bounds(points):
-    """``(lo, hi, finite)``: the points' bounding box and whether all coordinates are finite."""
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
-    finite = True
-    for i in range(points.shape[0]):
-        for a in range(3):
-            x = points[i, a]
-            if not np.isfinite(x):
-                finite = False
-            if x < lo[a]:
-                lo[a] = x
-            if x > hi[a]:
-                hi[a] = x
-    return lo, hi, finite

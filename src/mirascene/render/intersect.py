@@ -18,9 +18,9 @@ Two strategies give the same hits (tested), at different costs:
 - ``instanced``: each item cast alone against its *canonical* mesh, rays mapped into its frame
   (``o = S^-1(0)``, ``d' = R^T d``), only the pixels of its projected bounding box; the nearest
   float64 depth wins per pixel. The Embree scene of a mesh is built once and kept on the mesh
-  (``mesh.ray``, all scenes on one Embree device: :func:`_embree`), so views of the same assets
-  skip the build (about 1 us per face in embreex), and the per-item casts are the amodal masks
-  as well.
+  (``mesh.ray``; every scene on one Embree device, :func:`_shared_device_intersector`), so
+  views of the same assets skip the build (about 1 us per face in embreex), and the per-item
+  casts are the amodal masks as well.
 
 References: Moller & Trumbore, "Fast, minimum storage ray-triangle intersection", JGT 1997;
 Wald et al., "Embree: a kernel framework for efficient CPU ray tracing", SIGGRAPH 2014.
@@ -36,6 +36,7 @@ from typing import Literal
 import numpy as np
 
 from mirascene.assets.types import PosedObject
+from mirascene.geometry.points import column_extent
 from mirascene.geometry.types import PinholeCamera
 
 __all__ = ["Hits", "Strategy", "camera_rays", "cast"]
@@ -117,8 +118,8 @@ def _assemble(items: Sequence[PosedObject]) -> _SceneMesh:
 
 
 @cache
-def _embree():
-    """``(RayMeshIntersector subclass, device)``: one Embree device for every scene of the
+def _shared_device_intersector():
+    """A trimesh ``RayMeshIntersector`` whose Embree scenes share one device for the whole
     process. trimesh builds each mesh's scene on a device of its own, and embreex crashed (a
     segmentation fault in scene construction) once a few hundred such scenes were alive at
     once, e.g. the data engine's cache of pybullet meshes; one device holds thousands."""
@@ -135,7 +136,7 @@ def _embree():
 
         def __init__(self, vertices, faces, scale):
             v = np.array(vertices, dtype=np.float64)
-            self.origin, self.scale = v.min(axis=0), float(scale)
+            self.origin, self.scale = column_extent(v)[0], float(scale)
             self.scene = rtcore_scene.EmbreeScene(device)
             v = ((v - self.origin) * self.scale).astype(np.float32)
             TriangleMesh(scene=self.scene, vertices=v, indices=np.asarray(faces, dtype=np.int32))
@@ -151,14 +152,14 @@ def _embree():
         def _scene(self):
             return Scene(self.mesh.vertices, self.mesh.faces, self._scale)
 
-    return SharedDeviceIntersector, device
+    return SharedDeviceIntersector
 
 
 def _intersector(mesh):
     """The Embree intersector of ``mesh`` in its own frame, on the shared device
-    (:func:`_embree`). It replaces trimesh's ``mesh.ray`` and caches its scene on the mesh's
-    content hash, so it is reused across views."""
-    kind = _embree()[0]
+    (:func:`_shared_device_intersector`). It replaces trimesh's ``mesh.ray`` and caches its
+    scene on the mesh's content hash, so it is reused across views."""
+    kind = _shared_device_intersector()
     if not isinstance(getattr(mesh, "ray", None), kind):
         mesh.ray = kind(mesh)
     return mesh.ray
@@ -182,7 +183,7 @@ def _cast_combined(scene: _SceneMesh, dirs: np.ndarray) -> np.ndarray:
     import trimesh
 
     mesh = trimesh.Trimesh(scene.vertices, scene.faces, process=False, validate=False)
-    hit = _embree()[0](mesh).intersects_first(np.zeros_like(dirs), dirs)
+    hit = _shared_device_intersector()(mesh).intersects_first(np.zeros_like(dirs), dirs)
     return np.asarray(hit, dtype=np.int64)
 
 
