@@ -6,10 +6,13 @@ import pytest
 import trimesh
 
 from mirascene.evaluate.icp import (
+    _dense_ranks,
+    apply_rigid,
     estimate_normals,
     icp_point_to_plane,
     icp_point_to_point,
     trimmed_chamfer,
+    trimmed_chamfer_scores,
     voxel_downsample,
 )
 from mirascene.evaluate.metrics import chamfer_distance, sample_surface
@@ -49,6 +52,17 @@ def test_voxel_downsample_takes_cell_centroids():
     np.testing.assert_allclose(sorted(map(tuple, out)), [(0.05, 0, 0), (1.1, 0.05, 0)])
 
 
+@pytest.mark.parametrize("cells", [50, 10**7])
+def test_dense_ranks_are_numpys_unique(cells):
+    """Counting (few cells) and the sort fallback (many) give ``np.unique``'s inverse and
+    counts."""
+    keys = np.random.default_rng(0).integers(0, cells, 1000)
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    got_inverse, got_counts = _dense_ranks(keys, cells)
+    np.testing.assert_array_equal(got_inverse, inverse)
+    np.testing.assert_array_equal(got_counts, counts)
+
+
 def test_estimate_normals_of_a_plane():
     pts = np.random.default_rng(0).random((500, 3)) * [1, 1, 0]
     n = estimate_normals(pts, 20)
@@ -62,6 +76,18 @@ def test_trimmed_chamfer_ignores_a_few_outliers():
     assert trimmed_chamfer(pts, pts) == 0.0
     assert trimmed_chamfer(noisy, pts) == pytest.approx(0.0, abs=1e-12)
     assert trimmed_chamfer(noisy, pts, trim=0.0) > 0.4
+
+
+def test_trimmed_chamfer_scores_move_the_source():
+    """One score per rigid motion, each that of the moved cloud (the reverse direction is
+    queried through the inverse motion)."""
+    rng = np.random.default_rng(2)
+    a, b = rng.random((3000, 3)), rng.random((2500, 3)) + 0.1
+    motions = [_motion(deg, [0, 0, 1], [0.1 * deg / 90, 0, 0]) for deg in (0, 45, 90, 180)]
+    scores = trimmed_chamfer_scores(a, b, np.stack(motions), 0.2, 1000)
+    direct = [trimmed_chamfer(apply_rigid(m, a), b, 0.2, 1000) for m in motions]
+    np.testing.assert_allclose(scores, direct, rtol=1e-12)
+    assert len(set(np.round(scores, 6))) == 4
 
 
 def test_point_to_point_recovers_a_small_motion_exactly():

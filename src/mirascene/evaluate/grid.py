@@ -20,13 +20,15 @@ from scipy.spatial import cKDTree
 
 from mirascene.geometry.points import column_extent
 
-__all__ = ["PointGrid", "have_numba", "knn", "nearest"]
+__all__ = ["PointGrid", "have_numba", "index", "knn", "nearest"]
 
 _MAX_CELLS = 1 << 22
 
 
+@cache
 def have_numba() -> bool:
-    """Whether numba is installed (then the grid kernels run; otherwise k-d trees do)."""
+    """Whether numba is installed (then the grid kernels run; otherwise k-d trees do); looked
+    up once (``find_spec`` takes ~60 us)."""
     return importlib.util.find_spec("numba") is not None
 
 
@@ -131,9 +133,18 @@ def knn(grid: PointGrid, queries: np.ndarray, k: int = 1, reach: float = np.inf)
     return out_d, np.where(out_i < m, grid.order[np.minimum(out_i, m - 1)], m)
 
 
-def nearest(queries: np.ndarray, points: np.ndarray | PointGrid) -> np.ndarray:
+def index(points: np.ndarray) -> PointGrid | cKDTree:
+    """The index of ``points (M, 3)`` that :func:`nearest` searches: a :class:`PointGrid` with
+    numba, a ``cKDTree`` without (build it once for many queries)."""
+    pts = np.asarray(points, dtype=np.float64)
+    return PointGrid.build(pts) if have_numba() else cKDTree(pts)
+
+
+def nearest(queries: np.ndarray, points: np.ndarray | PointGrid | cKDTree) -> np.ndarray:
     """``(N,)`` distance from each of ``queries (N, 3)`` to its nearest of ``points (M, 3)``
-    (or a grid of them): on the grid with numba, by ``cKDTree`` without."""
+    (or an :func:`index` of them): on the grid with numba, by ``cKDTree`` without."""
+    if isinstance(points, cKDTree):
+        return points.query(np.asarray(queries, dtype=np.float64))[0]
     if not have_numba():
         pts = points.points if isinstance(points, PointGrid) else points
         return cKDTree(pts).query(np.asarray(queries, dtype=np.float64))[0]

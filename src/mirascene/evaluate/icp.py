@@ -40,6 +40,7 @@ __all__ = [
     "icp_point_to_point",
     "stride_subsample",
     "trimmed_chamfer",
+    "trimmed_chamfer_scores",
     "voxel_downsample",
 ]
 
@@ -81,9 +82,21 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     cells = np.floor((points - column_extent(points)[0]) / voxel + 0.5).astype(np.int64)
     dims = column_extent(cells)[1] + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    inverse, counts = _dense_ranks(keys, int(np.prod(dims.astype(float))))
     sums = np.stack([np.bincount(inverse, points[:, i], len(counts)) for i in range(3)], 1)
     return sums / counts[:, None]
+
+
+def _dense_ranks(keys: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(keys, return_inverse=True, return_counts=True)[1:]`` for keys in
+    ``[0, cells)``: by counting instead of sorting when the cells are few (8 ms -> 1 ms for
+    20,480 points)."""
+    if cells > 8 * len(keys) + 4096:
+        return np.unique(keys, return_inverse=True, return_counts=True)[1:]
+    counts = np.bincount(keys, minlength=cells)
+    occupied = counts > 0
+    rank = np.cumsum(occupied) - 1
+    return rank[keys], counts[occupied]
 
 
 def estimate_normals(
@@ -120,15 +133,30 @@ def trimmed_chamfer(a: np.ndarray, b: np.ndarray, trim: float = 0.2, points: int
     over its smallest ``1 - trim`` fraction of Euclidean nearest-neighbour distances, on
     deterministic stride subsamples ``A', B'`` of at most ``points`` points each.
     """
+    return float(trimmed_chamfer_scores(a, b, np.eye(4)[None], trim, points)[0])
+
+
+def trimmed_chamfer_scores(
+    a: np.ndarray, b: np.ndarray, transforms: np.ndarray, trim: float = 0.2, points: int = 2000
+) -> np.ndarray:
+    """``(T,)`` :func:`trimmed_chamfer` of ``a`` moved by each rigid ``m`` of ``transforms
+    (T, 4, 4)`` and ``b``: one index of each subsample serves every ``m``, since
+    ``d(m a', B')`` queries ``B'`` and ``d(b', m A') = d(m^-1 b', A')``."""
     a, b = (
         stride_subsample(np.asarray(a, float), points),
         stride_subsample(np.asarray(b, float), points),
     )
-    total = 0.0
-    for x, y in ((a, b), (b, a)):
-        d = np.sort(_grid.nearest(x, y))
-        total += float(d[: max(1, int(len(d) * (1.0 - trim)))].mean())
-    return total
+    index_a, index_b = _grid.index(a), _grid.index(b)
+    keep = (max(1, int(len(a) * (1.0 - trim))), max(1, int(len(b) * (1.0 - trim))))
+    scores = np.empty(len(transforms))
+    for i, m in enumerate(np.asarray(transforms, dtype=np.float64)):
+        inv = np.eye(4)
+        inv[:3, :3] = m[:3, :3].T
+        inv[:3, 3] = -m[:3, :3].T @ m[:3, 3]
+        forward = np.sort(_grid.nearest(apply_rigid(m, a), index_b))
+        backward = np.sort(_grid.nearest(apply_rigid(inv, b), index_a))
+        scores[i] = float(forward[: keep[0]].mean()) + float(backward[: keep[1]].mean())
+    return scores
 
 
 def icp_point_to_point(
@@ -290,7 +318,16 @@ def _rmse(mom) -> float:
 
 
 def _rigid_step(mom: np.ndarray) -> np.ndarray | None:
+    if _grid.have_numba():
+        m = np.empty((4, 4))
+        return m if _grid.kernels().rigid_step(mom, m) else None
+    return _rigid_step_reference(mom)
+
+
+def _rigid_step_reference(mom: np.ndarray) -> np.ndarray | None:
     n = mom[0]
+    if not n > 0:
+        return None
     mu_p, mu_q = mom[2:5] / n, mom[5:8] / n
     cov = mom[8:17].reshape(3, 3).T / n - np.outer(mu_q, mu_p)  # sum (q - mu_q)(p - mu_p)^T / n
     fit = similarity_from_moments(n, mu_p, mu_q, mom[17] / n - mu_p @ mu_p, cov)

@@ -1,10 +1,11 @@
-"""numba kernels of the evaluation: exact nearest neighbours on a uniform grid, and one ICP
-correspondence pass with its least-squares moments.
+"""numba kernels of the evaluation: exact nearest neighbours on a uniform grid, one ICP
+correspondence pass with its least-squares moments, and the EMD's assignment.
 
 Imported on first use by :mod:`mirascene.evaluate.grid` and :mod:`mirascene.evaluate.icp`
 (``import numba`` takes ~0.5 s, and each kernel compiles once per machine into numba's cache).
 Their plain references, against which the tests check them, are ``scipy.spatial.cKDTree``
-queries and the numpy ICP step of :mod:`mirascene.evaluate.icp`.
+queries, the numpy ICP step of :mod:`mirascene.evaluate.icp` and
+``scipy.optimize.linear_sum_assignment``.
 
 Grid layout (:class:`mirascene.evaluate.grid.PointGrid`): ``points (M, 3)`` sorted by cell,
 cell ``(i, j, l)`` of side ``h`` at ``origin + h (i, j, l)`` holding
@@ -273,6 +274,42 @@ def icp_pass(
 
 
 @_jit
+def rigid_step(moments, out):
+    """The point-to-point update ``out (4, 4)`` from a pass's moments: the rigid part of
+    :func:`mirascene.geometry.closed_form.similarity_from_moments` (``R = U S V^T`` of the
+    cross-covariance ``Sigma = sum (q - mu_q)(p - mu_p)^T / n = U D V^T``, ``t = mu_q - R mu_p``),
+    its compiled counterpart for the ICP loop (~5 us instead of ~120 us a call). Returns False,
+    leaving ``out`` as it was, where that function calls the fit degenerate."""
+    n = moments[0]
+    if not n > 0.0:
+        return False
+    mp = moments[2:5] / n
+    mq = moments[5:8] / n
+    cov = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            cov[a, b] = moments[8 + 3 * b + a] / n - mq[a] * mp[b]
+    var = moments[17] / n - (mp[0] * mp[0] + mp[1] * mp[1] + mp[2] * mp[2])
+    if not (np.isfinite(cov).all() and var > 0.0):
+        return False
+    u, d, vt = np.linalg.svd(cov)
+    sign = np.sign(np.linalg.det(u) * np.linalg.det(vt))
+    sign = 1.0 if sign == 0.0 else sign
+    trace = d[0] + d[1] + sign * d[2]
+    if not (d[1] > 1e-9 * d[0] and trace > 0.0 and np.isfinite(trace)):
+        return False
+    u[:, 2] *= sign
+    rot = u @ vt
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = rot[a, b]
+        out[a, 3] = mq[a] - (rot[a, 0] * mp[0] + rot[a, 1] * mp[1] + rot[a, 2] * mp[2])
+        out[3, a] = 0.0
+    out[3, 3] = 1.0
+    return True
+
+
+@_jit
 def cell_keys(points, origin, h, dims):
     """``(N,)`` the row-major index of each point's (clamped) cell."""
     n = points.shape[0]
@@ -300,3 +337,58 @@ def counting_sort(keys, cells):
         order[fill[keys[i]]] = i
         fill[keys[i]] += 1
     return order, starts
+
+
+@_jit
+def assignment(cost, theta=8.0, start=1.0 / 16.0, precision=1e-12):
+    """``(N,)`` column of each row of a finite ``cost (N, N)``: a minimum-cost assignment by
+    Bertsekas' auction with epsilon-scaling (Bertsekas 1988; Bertsekas & Castanon 1991).
+
+    Each unassigned row ``i`` bids for the column ``j`` minimising ``cost[i, j] + price[j]``,
+    raising its price by the margin over the second best plus ``eps``, and takes it from its
+    previous row. A phase ends with every row assigned and epsilon-complementary slackness
+    (each row within ``eps`` of its best column), so the assignment's total lies within
+    ``N eps`` of the optimum; phases repeat with ``eps`` divided by ``theta``, from
+    ``start * max(cost)`` down to ``precision * max(cost)``. On the EMD's 1024 x 1024 costs it
+    is ~3x faster than ``linear_sum_assignment`` and found the same optimum on every case of
+    the tests.
+    """
+    n = cost.shape[0]
+    col = np.arange(n)
+    top = 0.0
+    for i in range(n):
+        for j in range(n):
+            top = max(top, cost[i, j])
+    if n < 2 or not top > 0.0:  # any permutation is optimal
+        return col
+    eps_final = precision * top
+    eps = max(start * top, eps_final)
+    price = np.zeros(n)
+    owner = np.empty(n, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)  # ring buffer of the unassigned rows
+    while True:
+        owner[:] = -1
+        queue[:] = np.arange(n)
+        head, waiting = 0, n
+        while waiting > 0:
+            i = queue[head % n]
+            head += 1
+            waiting -= 1
+            best, second, jb = np.inf, np.inf, -1
+            for j in range(n):
+                v = cost[i, j] + price[j]
+                if v < second:
+                    if v < best:
+                        best, second, jb = v, best, j
+                    else:
+                        second = v
+            price[jb] += second - best + eps
+            prev = owner[jb]
+            owner[jb] = i
+            col[i] = jb
+            if prev >= 0:
+                queue[(head + waiting) % n] = prev
+                waiting += 1
+        if eps <= eps_final:
+            return col
+        eps = max(eps / theta, eps_final)

@@ -28,6 +28,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.distance import cdist
 
+from mirascene.evaluate import grid as _grid
 from mirascene.evaluate.grid import nearest
 from mirascene.evaluate.icp import icp_point_to_point
 from mirascene.geometry.points import column_extent, column_mean
@@ -148,19 +149,24 @@ def f_score(a: np.ndarray, b: np.ndarray, threshold: float = 0.1) -> np.ndarray:
 
 
 def earth_movers_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Earth Mover's distance ``(...)`` of equal-size point sets ``(..., N, 3)``, exactly:
+    """Earth Mover's distance ``(...)`` of equal-size point sets ``(..., N, 3)``:
     ``EMD = min_{sigma in S_N} (1 / N) sum_i ||a_i - b_sigma(i)||`` (the optimal transport
-    cost between the uniform distributions on the two sets, whose optimum is a permutation),
-    by the Hungarian-type assignment of ``scipy.optimize.linear_sum_assignment``
-    (Crouse 2016). ``O(N^3)``: the protocol uses ``N = 1024``."""
+    cost between the uniform distributions on the two sets, whose optimum is a permutation).
+    With numba, by the epsilon-scaling auction of :func:`mirascene.evaluate.kernels.assignment`
+    (within ``1e-12`` of the largest distance of the optimum: to rounding); without, by the
+    exact Hungarian-type assignment of ``scipy.optimize.linear_sum_assignment`` (Crouse 2016),
+    ~3x slower at the protocol's ``N = 1024``."""
     lead, a2, b2 = _pairs(a, b)
     if a2.shape[1] != b2.shape[1]:
         raise ValueError(f"EMD needs equal-size point sets, got {a2.shape[1]} and {b2.shape[1]}")
     out = np.empty(len(a2))
     for i, (x, y) in enumerate(zip(a2, b2)):
         cost = cdist(x, y)
-        rows, cols = linear_sum_assignment(cost)
-        out[i] = cost[rows, cols].mean()
+        if _grid.have_numba() and np.isfinite(cost).all():
+            cols = _grid.kernels().assignment(cost)
+        else:
+            cols = linear_sum_assignment(cost)[1]  # rows come sorted: 0 .. N - 1
+        out[i] = cost[np.arange(len(cost)), cols].mean()
     return out.reshape(lead)
 
 

@@ -29,12 +29,11 @@ import numpy as np
 from mirascene.evaluate.grid import PointGrid
 from mirascene.evaluate.icp import (
     IcpResult,
-    apply_rigid,
     estimate_normals,
     icp_point_to_plane,
     icp_point_to_point,
     stride_subsample,
-    trimmed_chamfer,
+    trimmed_chamfer_scores,
     voxel_downsample,
 )
 from mirascene.evaluate.settings import RobustIcpConfig
@@ -104,9 +103,7 @@ def robust_icp(
         if cfg.yaw_pivot == "centroid":
             m[:3, 3] = mu_d - m[:3, :3] @ mu_s
         inits.append(m)
-    scores = [
-        trimmed_chamfer(apply_rigid(m, src), dst, cfg.trim, cfg.prescore_points) for m in inits
-    ]
+    scores = trimmed_chamfer_scores(src, dst, np.stack(inits), cfg.trim, cfg.prescore_points)
     ranked = np.argsort(scores, kind="stable")[: cfg.top_k]
 
     src_down, dst_down = voxel_downsample(src, vox), voxel_downsample(dst, vox)
