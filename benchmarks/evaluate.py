@@ -8,24 +8,27 @@ Each scene is then evaluated four times with the default sample counts (20480 pe
 
 1. ``ours``: :func:`mirascene.evaluate.evaluate_scene` as shipped (the numba kernels of
    :mod:`mirascene.evaluate.kernels`: a compiled pass per ICP iteration with cached
-   correspondences on a uniform grid, and the grid's exact nearest neighbours for CD, F-score,
-   ADD-S and the yaw pre-score);
-2. ``open3d``: the protocol as the issue measured it, with its two alignment primitives built
-   on Open3D's ``registration_icp`` (``TransformationEstimationPointToPoint`` for the seed,
-   coarse and ICP-Rot fits, ``TransformationEstimationPointToPlane(TukeyLoss)`` for the fine
-   stage) and Open3D's voxel downsampling, the nearest-neighbour distances by
-   ``scipy.spatial.cKDTree``; the yaw seeds (turns about the joint box centre), the EMD's
-   assignment and the normalisations are shared;
-3. ``open3d_grid_metrics``: ``open3d`` with ours' nearest-neighbour distances (so that the
-   ratio to it isolates the ICP);
+   correspondences on a uniform grid, the grid's exact nearest neighbours for CD, F-score,
+   ADD-S and the yaw pre-score, and the EMD's assignment by an epsilon-scaling auction);
+2. ``open3d``: the protocol as the issue measured it, on the standard libraries: its two
+   alignment primitives built on Open3D's ``registration_icp``
+   (``TransformationEstimationPointToPoint`` for the seed, coarse and ICP-Rot fits,
+   ``TransformationEstimationPointToPlane(TukeyLoss)`` for the fine stage) and Open3D's voxel
+   downsampling, the nearest-neighbour distances by ``scipy.spatial.cKDTree`` and the EMD's
+   assignment by ``scipy.optimize.linear_sum_assignment``; the yaw seeds (turns about the
+   joint box centre) and the normalisations are shared;
+3. ``open3d_grid_metrics``: ``open3d`` with ours' nearest-neighbour distances and assignment
+   (so that the ratio to it isolates the ICP);
 4. ``ours_without_numba``: ``ours`` where numba is missing: a fresh k-d tree query of every
-   point in every ICP iteration, numpy sums, ``cKDTree`` distances (the code before the
-   kernels, and their reference).
+   point in every ICP iteration, numpy sums, ``cKDTree`` distances, scipy's assignment (the
+   code before the kernels, and their reference).
 
 Reported: seconds per scene of each (and their ratios), the objects placed (all of them: these
 predictions have no failures), and per metric the largest absolute difference over all objects
 between ``ours`` and ``open3d`` (checked against the tolerances in ``TOLERANCE``) and between
-``ours`` and ``ours_without_numba`` (the same computation: rounding only). Writes
+``ours`` and ``ours_without_numba`` (the same computation: rounding only); and the EMD's
+assignments of the ``ours`` side timed again alone, by the auction kernel and by scipy's
+``linear_sum_assignment`` on the same costs, with the largest difference of their EMDs. Writes
 ``benchmarks/results/evaluate.json`` and prints Markdown tables.
 
     python benchmarks/evaluate.py [--scenes 3] [--objects 10] [--threads 1]
@@ -60,6 +63,7 @@ from mirascene.evaluate import (
     IcpRotation,
     RobustIcpConfig,
     RobustIcpResult,
+    earth_movers_distance,
     evaluate_scene,
     trimmed_chamfer,
 )
@@ -192,6 +196,31 @@ def open3d_icp_rotation(pred, gt, gt_diameter, max_distance=0.1, iterations=100)
     return IcpRotation(deg, float(res.fitness), bool(valid))
 
 
+def _time_assignments(pairs) -> dict:
+    """Seconds of the EMD's assignments of ``pairs`` by the auction kernel and by
+    ``scipy.optimize.linear_sum_assignment``, on the same costs, and their EMDs' difference."""
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial.distance import cdist
+
+    from mirascene.evaluate import grid
+
+    costs = [cdist(a, b) for a, b in pairs]
+    t0 = time.perf_counter()
+    fast = [grid.kernels().assignment(c) for c in costs]
+    t1 = time.perf_counter()
+    exact = [linear_sum_assignment(c)[1] for c in costs]
+    t2 = time.perf_counter()
+    diff = [abs(c[np.arange(len(c)), f].mean() - c[np.arange(len(c)), e].mean())
+            for c, f, e in zip(costs, fast, exact)]  # fmt: skip
+    return {
+        "pairs": len(costs),
+        "auction_s": t1 - t0,
+        "scipy_s": t2 - t1,
+        "ratio_auction_over_scipy": (t1 - t0) / (t2 - t1),
+        "max_abs_emd_diff": float(max(diff, default=0.0)),
+    }
+
+
 def _agreement(ours, peer) -> dict:
     """Per metric: the largest and mean ``|ours - peer|`` over all objects, and the share
     within ``TOLERANCE``."""
@@ -219,7 +248,7 @@ def main() -> None:
 
     import open3d as o3d
 
-    from mirascene.evaluate import grid
+    from mirascene.evaluate import alignment, grid
 
     config = EvaluationConfig(samples=ARGS.samples)
     scenes = make_scenes(ARGS.scenes, ARGS.objects, ARGS.seed)
@@ -233,14 +262,22 @@ def main() -> None:
     seconds = {k: [] for k in sides}
     results = {k: [] for k in sides}
     evaluate_scene(*scenes[0][1::-1], *scenes[0][2:], index=0, config=config)  # load kernels
+    pairs = []  # the EMD's point sets on the ours side, to time the two assignments on
+
+    def capture(a, b):
+        pairs.append((a, b))
+        return earth_movers_distance(a, b)
+
     for j, (gt, pred, camera, c2w) in enumerate(scenes):
         for side, (kw, kernels) in sides.items():
             off = mock.patch.object(grid, "have_numba", lambda: False)
-            with nullcontext() if kernels else off:
+            emd = mock.patch.object(alignment, "earth_movers_distance", capture)
+            with nullcontext() if kernels else off, emd if side == "ours" else nullcontext():
                 t0 = time.perf_counter()
                 r = evaluate_scene(pred, gt, camera, c2w, index=j, config=config, **kw)
                 seconds[side].append(time.perf_counter() - t0)
             results[side].append(r)
+    assignment = _time_assignments(pairs)
     diff = _agreement(results["ours"], results["open3d"])
     same = _agreement(results["ours"], results["ours_without_numba"])
     timing = {
@@ -269,6 +306,7 @@ def main() -> None:
             k: f"{sum(r.placed for r in v)}/{sum(len(r.objects) for r in v)}"
             for k, v in results.items()
         },
+        "assignment": assignment,
         "metrics": diff,
         "metrics_vs_without_numba": same,
         "agree": all(
@@ -298,6 +336,12 @@ def main() -> None:
     print(f"ratio ours / open3d_grid_metrics: {result['ratio_ours_over_open3d_grid_metrics']:.2f}")
     print(f"ratio ours / ours_without_numba: {result['ratio_ours_over_ours_without_numba']:.2f}")
     print(f"placed objects at a cap (ours): {result['at_cap']}")
+    a = assignment
+    print(
+        f"EMD assignments ({a['pairs']} of {config.emd_samples} points): "
+        f"auction {a['auction_s']:.3f} s, scipy {a['scipy_s']:.3f} s "
+        f"(ratio {a['ratio_auction_over_scipy']:.2f}), max |EMD diff| {a['max_abs_emd_diff']:.1e}"
+    )
     print(f"agree: {result['agree']}; wrote {ARGS.out}")
 
 
