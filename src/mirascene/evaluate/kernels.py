@@ -342,7 +342,7 @@ def counting_sort(keys, cells):
 @_jit
 def assignment(cost, theta=8.0, start=1.0 / 16.0, precision=1e-12):
     """``(N,)`` column of each row of a finite ``cost (N, N)``: a minimum-cost assignment by
-    Bertsekas' auction with epsilon-scaling (Bertsekas 1988; Bertsekas & Castanon 1991).
+    Bertsekas' auction with epsilon-scaling (Bertsekas, "The auction algorithm", 1988).
 
     Each unassigned row ``i`` bids for the column ``j`` minimising ``cost[i, j] + price[j]``,
     raising its price by the margin over the second best plus ``eps``, and takes it from its
@@ -350,8 +350,8 @@ def assignment(cost, theta=8.0, start=1.0 / 16.0, precision=1e-12):
     (each row within ``eps`` of its best column), so the assignment's total lies within
     ``N eps`` of the optimum; phases repeat with ``eps`` divided by ``theta``, from
     ``start * max(cost)`` down to ``precision * max(cost)``. On the EMD's 1024 x 1024 costs it
-    is ~3x faster than ``linear_sum_assignment`` and found the same optimum on every case of
-    the tests.
+    is ~4x faster than ``linear_sum_assignment`` (``benchmarks/evaluate.py``) and finds the
+    same optimum on every case of the tests.
     """
     n = cost.shape[0]
     col = np.arange(n)

@@ -155,7 +155,7 @@ def earth_movers_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     With numba, by the epsilon-scaling auction of :func:`mirascene.evaluate.kernels.assignment`
     (within ``1e-12`` of the largest distance of the optimum: to rounding); without, by the
     exact Hungarian-type assignment of ``scipy.optimize.linear_sum_assignment`` (Crouse 2016),
-    ~3x slower at the protocol's ``N = 1024``."""
+    ~4x slower at the protocol's ``N = 1024``."""
     lead, a2, b2 = _pairs(a, b)
     if a2.shape[1] != b2.shape[1]:
         raise ValueError(f"EMD needs equal-size point sets, got {a2.shape[1]} and {b2.shape[1]}")
