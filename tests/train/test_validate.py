@@ -22,6 +22,7 @@ from mirascene.train.validate import (
     ccm_free_pose,
     ccm_free_pose_iou,
     ccm_l1,
+    ccm_l1_best_yaw,
     fit_mean_shape,
     mean_shape_iou,
     score_ccm_poses,
@@ -49,6 +50,32 @@ def test_zero_ccm_l1_on_a_tiny_batch():
     assert zero == pytest.approx(2.7 / 9, abs=1e-6)
     assert ccm_l1(target + 0.05, target, valid) == pytest.approx(0.05, abs=1e-6)
     assert ccm_l1(target, target, torch.zeros_like(valid)) == 0.0
+
+
+def test_ccm_l1_best_yaw_forgives_a_turn_about_up_only():
+    """A CCM turned about +Z by a grid angle scores 0 (plain L1 does not); a tilt is not
+    forgiven; each sample gets its own angle; ``C = 0`` and the identity's bound hold."""
+    g = torch.Generator().manual_seed(0)
+    target = torch.rand(3, 3, 5, 5, generator=g) - 0.5
+    valid = torch.rand(3, 1, 5, 5, generator=g) > 0.3
+
+    def turn(c, deg, axis=2):
+        a = np.deg2rad(deg)
+        r = torch.eye(3)
+        i, j = [k for k in range(3) if k != axis]
+        r[i, i], r[i, j], r[j, i], r[j, j] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a)
+        return torch.einsum("ab,nbhw->nahw", r, c)
+
+    turned = torch.cat([turn(target[:1], 90), turn(target[1:2], -135), target[2:]])
+    assert ccm_l1(turned, target, valid) > 0.1
+    assert ccm_l1_best_yaw(turned, target, valid) == pytest.approx(0.0, abs=1e-6)
+    tilted = turn(target, 90, axis=0)
+    assert ccm_l1_best_yaw(tilted, target, valid) > 0.05
+    zeros = torch.zeros_like(target)
+    assert ccm_l1_best_yaw(zeros, target, valid) == pytest.approx(ccm_l1(zeros, target, valid))
+    noisy = target + 0.1 * torch.randn(target.shape, generator=g)
+    assert ccm_l1_best_yaw(noisy, target, valid) <= ccm_l1(noisy, target, valid) + 1e-7
+    assert ccm_l1_best_yaw(target, target, torch.zeros_like(valid)) == 0.0
 
 
 # --- mean shape -------------------------------------------------------------------------------
@@ -196,6 +223,7 @@ def test_validate_cogen_reports_peers_beside_the_model(batch, micro):
     assert 0.0 <= v.failed_fits <= 1.0
     assert 0.0 <= v.pose_iou <= 1.0 - v.failed_fits + 1e-12  # failed fits add 0
     logged = v.as_dict()
+    assert v.ccm_l1_best_yaw <= v.ccm_l1 + 1e-7
     for key in ("ccm_l1", "pose_iou", "failed_fits", "zero_ccm_l1", "ccm_free_pose_iou"):
         assert f"val/{key}" in logged
     plain = validate_cogen(model, vae, batch, 2, 0)  # callable as the loop calls it

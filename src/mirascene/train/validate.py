@@ -20,7 +20,10 @@ Model numbers (means over the validation batch):
   :class:`~mirascene.geometry.config.AlignConfig`). A fit whose status is not ``ok`` scores 0, as
   the
   pipeline would not place the object. Raw and Coord Cube decode their own pose;
-- ``failed_fits`` (CCM layout): the share of objects whose fit failed.
+- ``failed_fits`` (CCM layout): the share of objects whose fit failed;
+- ``ccm_l1_best_yaw`` (CCM layout, a diagnostic): ``ccm_l1`` with each sample's CCM first turned
+  about the canonical up axis by the angle that fits it best (:func:`ccm_l1_best_yaw`): what is
+  left of the error once a yaw ambiguity (symmetric shapes, an unseen front) is forgiven.
 
 Peers (what a model that learned nothing would score):
 
@@ -73,6 +76,9 @@ class Validation:
     """Peer of ``ccm_l1``: the constant prediction ``C = 0``."""
     ccm_free_pose_iou: float | None = None
     """Peer of ``pose_iou``: :func:`ccm_free_pose` (centroid, extent, upright rotation)."""
+    ccm_l1_best_yaw: float | None = None
+    """CCM layout only, a diagnostic: :func:`ccm_l1_best_yaw` (``C = 0`` scores the same
+    as in ``zero_ccm_l1``: it does not change under a yaw)."""
 
     def as_dict(self, prefix: str = "val/") -> dict[str, float]:
         return {prefix + k: v for k, v in asdict(self).items() if v is not None}
@@ -122,6 +128,33 @@ def ccm_l1(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> flo
     if not valid.any():
         return 0.0
     return float((pred.float() - target.float()).abs()[valid].mean())
+
+
+def ccm_l1_best_yaw(
+    pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, angles: int = 72
+) -> float:
+    """:func:`ccm_l1` after turning each sample's ``pred`` about the canonical up axis
+    (``+Z``) by its best of ``angles`` evenly spaced yaws ``theta_k = 2 pi k / angles``:
+    ``sum_b min_k sum_{c, u in V_b} |(R_z(theta_k) C_hat_u)_c - C_{u,c}| / (3 |V|)``.
+
+    ``k = 0`` is the identity, so it never exceeds :func:`ccm_l1`; a prediction right up to a
+    turn on the grid scores 0. Shapes as :func:`ccm_l1`.
+    """
+    valid = valid.bool()[:, 0]
+    p, t = pred.float().permute(0, 2, 3, 1), target.float().permute(0, 2, 3, 1)
+    theta = torch.arange(angles, dtype=torch.float64) * (2 * np.pi / angles)
+    cos, sin = torch.cos(theta).float()[:, None], torch.sin(theta).float()[:, None]
+    total, count = 0.0, 0
+    for b in range(len(p)):
+        pb, tb = p[b][valid[b]], t[b][valid[b]]  # (V, 3)
+        if not len(pb):
+            continue
+        x = cos * pb[:, 0] - sin * pb[:, 1]  # (angles, V)
+        y = sin * pb[:, 0] + cos * pb[:, 1]
+        err = (x - tb[:, 0]).abs().sum(1) + (y - tb[:, 1]).abs().sum(1)
+        total += float(err.min()) + float((pb[:, 2] - tb[:, 2]).abs().sum())
+        count += 3 * len(pb)
+    return total / count if count else 0.0
 
 
 def fit_mean_shape(occupancy: torch.Tensor, chunk: int = 64) -> MeanShape:
@@ -324,6 +357,7 @@ def validate_cogen(
             float(scores.ious.mean()),
             float(scores.failed.mean()),
             zero_ccm_l1=ccm_l1(torch.zeros_like(target), target, valid),
+            ccm_l1_best_yaw=ccm_l1_best_yaw(ccm, target, valid),
             **peers,
         )
     poses = model.layout.decode_pose(out.layout)
@@ -342,6 +376,7 @@ __all__ = [
     "ccm_free_pose",
     "ccm_free_pose_iou",
     "ccm_l1",
+    "ccm_l1_best_yaw",
     "fit_mean_shape",
     "mean_shape_iou",
     "occupancy_iou",
