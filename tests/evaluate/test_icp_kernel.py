@@ -88,26 +88,16 @@ def test_rigid_step_recovers_an_exact_motion():
     assert icp._rigid_step(icp.icp_moments(collinear, collinear, np.zeros(10))) is None
 
 
-def test_compiled_rigid_step_is_the_closed_form(monkeypatch):
-    """The kernel's update equals the numpy one (``similarity_from_moments``) on random
-    motions, and both refuse the same degenerate moments."""
-    rng = np.random.default_rng(5)
-    for _ in range(20):
-        p = rng.normal(size=(50, 3)) * rng.random(3)
-        q = icp.apply_rigid(_rigid(rng, 1.0), p) + rng.normal(0, 0.05, p.shape)
-        mom = icp.icp_moments(p, q, np.linalg.norm(p - q, axis=1))
-        np.testing.assert_allclose(icp._rigid_step(mom), icp._rigid_step_reference(mom), atol=1e-12)
+def test_rigid_step_refuses_degenerate_moments():
     line = np.outer(np.arange(10.0), (1.0, 2.0, 3.0))
-    degenerate = [
+    rng = np.random.default_rng(5)
+    for mom in (
         icp.icp_moments(line, line, np.zeros(10)),  # collinear
         icp.icp_moments(np.ones((4, 3)), rng.normal(size=(4, 3)), np.ones(4)),  # one point
         np.zeros(icp.MOMENTS),  # no correspondences
         np.full(icp.MOMENTS, np.nan),
-    ]
-    for mom in degenerate:
-        assert icp._rigid_step_reference(mom) is None
-        if have_numba():
-            assert icp._rigid_step(mom) is None
+    ):
+        assert icp._rigid_step(mom) is None
 
 
 def test_plane_step_is_the_weighted_least_squares():

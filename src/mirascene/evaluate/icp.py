@@ -318,13 +318,6 @@ def _rmse(mom) -> float:
 
 
 def _rigid_step(mom: np.ndarray) -> np.ndarray | None:
-    if _grid.have_numba():
-        m = np.empty((4, 4))
-        return m if _grid.kernels().rigid_step(mom, m) else None
-    return _rigid_step_reference(mom)
-
-
-def _rigid_step_reference(mom: np.ndarray) -> np.ndarray | None:
     n = mom[0]
     if not n > 0:
         return None

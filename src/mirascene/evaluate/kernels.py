@@ -274,42 +274,6 @@ def icp_pass(
 
 
 @_jit
-def rigid_step(moments, out):
-    """The point-to-point update ``out (4, 4)`` from a pass's moments: the rigid part of
-    :func:`mirascene.geometry.closed_form.similarity_from_moments` (``R = U S V^T`` of the
-    cross-covariance ``Sigma = sum (q - mu_q)(p - mu_p)^T / n = U D V^T``, ``t = mu_q - R mu_p``),
-    its compiled counterpart for the ICP loop (~5 us instead of ~120 us a call). Returns False,
-    leaving ``out`` as it was, where that function calls the fit degenerate."""
-    n = moments[0]
-    if not n > 0.0:
-        return False
-    mp = moments[2:5] / n
-    mq = moments[5:8] / n
-    cov = np.empty((3, 3))
-    for a in range(3):
-        for b in range(3):
-            cov[a, b] = moments[8 + 3 * b + a] / n - mq[a] * mp[b]
-    var = moments[17] / n - (mp[0] * mp[0] + mp[1] * mp[1] + mp[2] * mp[2])
-    if not (np.isfinite(cov).all() and var > 0.0):
-        return False
-    u, d, vt = np.linalg.svd(cov)
-    sign = np.sign(np.linalg.det(u) * np.linalg.det(vt))
-    sign = 1.0 if sign == 0.0 else sign
-    trace = d[0] + d[1] + sign * d[2]
-    if not (d[1] > 1e-9 * d[0] and trace > 0.0 and np.isfinite(trace)):
-        return False
-    u[:, 2] *= sign
-    rot = u @ vt
-    for a in range(3):
-        for b in range(3):
-            out[a, b] = rot[a, b]
-        out[a, 3] = mq[a] - (rot[a, 0] * mp[0] + rot[a, 1] * mp[1] + rot[a, 2] * mp[2])
-        out[3, a] = 0.0
-    out[3, 3] = 1.0
-    return True
-
-
-@_jit
 def cell_keys(points, origin, h, dims):
     """``(N,)`` the row-major index of each point's (clamped) cell."""
     n = points.shape[0]
