@@ -36,6 +36,10 @@ def test_every_switch_reaches_the_model_config():
         "--no-shared-pe": ("transformer", "shared_pe", False),
         "--position-embedding=rope": ("transformer", "position_embedding", "rope"),
         "--no-ccm-point-map": ("layout", "ccm_point_map", False),
+        "--logit-mean=1.0": ("flow", "logit_mean", 1.0),
+        "--logit-std=0.5": ("flow", "logit_std", 0.5),
+        "--geometry-weight=2": ("flow", "geometry_weight", 2.0),
+        "--layout-weight=4": ("flow", "layout_weight", 4.0),
     }
     for flag, (part, name, value) in switches.items():
         assert getattr(getattr(default, part), name) != value, flag  # the switch changes it

@@ -23,7 +23,9 @@ The paper's ablations are model-config switches, written into the run's ``config
 into every checkpoint made from it): ``--layout ccm|raw|coord_cube`` (a TrainConfig field, it
 picks the model's layout stream), ``--no-joint-attention`` (each stream attends only to itself),
 ``--no-shared-pe`` (layout tokens on their own grid), ``--position-embedding sincos|rope`` and
-``--no-ccm-point-map`` (the CCM stream without the crop's point map; ``tiny`` has it). A run
+``--no-ccm-point-map`` (the CCM stream without the crop's point map; ``tiny`` has it); so are the
+flow's training time density and loss weights (``--logit-mean``, ``--logit-std``,
+``--geometry-weight``, ``--layout-weight``). A run
 started with ``--init`` takes these from the init run unless given; a resumed run keeps its own
 and refuses a switch that differs.
 """
@@ -77,21 +79,28 @@ ABLATIONS = {
     "shared_pe": "transformer",
     "position_embedding": "transformer",
     "ccm_point_map": "layout",
+    "logit_mean": "flow",
+    "logit_std": "flow",
+    "geometry_weight": "flow",
+    "layout_weight": "flow",
 }
-"""The model-config fields the paper ablates that ``mira-scene train`` sets (field -> part of
-:class:`mirascene.model.config.ModelConfig`); ``--layout`` is a TrainConfig field."""
+"""The model-config fields that ``mira-scene train`` sets (field -> part of
+:class:`mirascene.model.config.ModelConfig`): the paper's ablations, and the flow's training
+time density and loss weights; ``--layout`` is a TrainConfig field."""
 
 
 def _add_ablation_arguments(parser: argparse.ArgumentParser) -> None:
     from mirascene.config import field_docs
-    from mirascene.model.config import LayoutConfig, TransformerConfig
+    from mirascene.model.config import FlowConfig, LayoutConfig, TransformerConfig
 
-    group = parser.add_argument_group("model ablations (written into the run's config.json)")
-    docs = field_docs(TransformerConfig) | field_docs(LayoutConfig)
-    for name in ABLATIONS:
+    group = parser.add_argument_group("model switches (written into the run's config.json)")
+    docs = field_docs(TransformerConfig) | field_docs(LayoutConfig) | field_docs(FlowConfig)
+    for name, part in ABLATIONS.items():
         flag, text = "--" + name.replace("_", "-"), docs[name].replace("%", "%%")
         if name == "position_embedding":
             group.add_argument(flag, choices=("sincos", "rope"), help=f"{text} (default: preset)")
+        elif part == "flow":
+            group.add_argument(flag, type=float, metavar="X", help=f"{text} (default: preset)")
         else:
             action = argparse.BooleanOptionalAction
             group.add_argument(flag, action=action, help=f"{text} (default: preset)")
@@ -100,7 +109,7 @@ def _add_ablation_arguments(parser: argparse.ArgumentParser) -> None:
 def with_ablations(model_config, args: argparse.Namespace, base=None):
     """``model_config`` with the ablation switches of ``args`` set (those not given come from
     ``base``, e.g. the ``--init`` run's config, else stay as they are)."""
-    parts = {"transformer": {}, "layout": {}}
+    parts = {"transformer": {}, "layout": {}, "flow": {}}
     for name, part in ABLATIONS.items():
         value = getattr(args, name, None)
         if value is None and base is not None:
@@ -111,6 +120,7 @@ def with_ablations(model_config, args: argparse.Namespace, base=None):
         model_config,
         transformer=dataclasses.replace(model_config.transformer, **parts["transformer"]),
         layout=dataclasses.replace(model_config.layout, **parts["layout"]),
+        flow=dataclasses.replace(model_config.flow, **parts["flow"]),
     )
 
 
