@@ -89,8 +89,8 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
 def _dense_ranks(keys: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
     """``np.unique(keys, return_inverse=True, return_counts=True)[1:]`` for keys in
-    ``[0, cells)``: by counting instead of sorting when the cells are few (8 ms -> 1 ms for
-    20,480 points)."""
+    ``[0, cells)``: by counting instead of sorting when the cells are few (the downsampling of
+    20,480 points then takes 1.5 ms instead of 2.2, of 204,800 8 ms instead of 16)."""
     if cells > 8 * len(keys) + 4096:
         return np.unique(keys, return_inverse=True, return_counts=True)[1:]
     counts = np.bincount(keys, minlength=cells)
@@ -150,11 +150,9 @@ def trimmed_chamfer_scores(
     keep = (max(1, int(len(a) * (1.0 - trim))), max(1, int(len(b) * (1.0 - trim))))
     scores = np.empty(len(transforms))
     for i, m in enumerate(np.asarray(transforms, dtype=np.float64)):
-        inv = np.eye(4)
-        inv[:3, :3] = m[:3, :3].T
-        inv[:3, 3] = -m[:3, :3].T @ m[:3, 3]
+        inverse = Sim3(1.0, m[:3, :3], m[:3, 3]).inverse()
         forward = np.sort(_grid.nearest(apply_rigid(m, a), index_b))
-        backward = np.sort(_grid.nearest(apply_rigid(inv, b), index_a))
+        backward = np.sort(_grid.nearest(inverse.apply(b), index_a))
         scores[i] = float(forward[: keep[0]].mean()) + float(backward[: keep[1]].mean())
     return scores
 
