@@ -70,11 +70,11 @@ def register(sub) -> None:
     add_device_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_config_arguments(p, TrainConfig, "training settings (override the preset)")
-    _add_ablation_arguments(p)
+    _add_model_switch_arguments(p)
     p.set_defaults(run=run)
 
 
-ABLATIONS = {
+MODEL_SWITCHES = {
     "joint_attention": "transformer",
     "shared_pe": "transformer",
     "position_embedding": "transformer",
@@ -89,13 +89,13 @@ ABLATIONS = {
 time density and loss weights; ``--layout`` is a TrainConfig field."""
 
 
-def _add_ablation_arguments(parser: argparse.ArgumentParser) -> None:
+def _add_model_switch_arguments(parser: argparse.ArgumentParser) -> None:
     from mirascene.config import field_docs
     from mirascene.model.config import FlowConfig, LayoutConfig, TransformerConfig
 
     group = parser.add_argument_group("model switches (written into the run's config.json)")
     docs = field_docs(TransformerConfig) | field_docs(LayoutConfig) | field_docs(FlowConfig)
-    for name, part in ABLATIONS.items():
+    for name, part in MODEL_SWITCHES.items():
         flag, text = "--" + name.replace("_", "-"), docs[name].replace("%", "%%")
         if name == "position_embedding":
             group.add_argument(flag, choices=("sincos", "rope"), help=f"{text} (default: preset)")
@@ -106,11 +106,11 @@ def _add_ablation_arguments(parser: argparse.ArgumentParser) -> None:
             group.add_argument(flag, action=action, help=f"{text} (default: preset)")
 
 
-def with_ablations(model_config, args: argparse.Namespace, base=None):
-    """``model_config`` with the ablation switches of ``args`` set (those not given come from
+def with_model_switches(model_config, args: argparse.Namespace, base=None):
+    """``model_config`` with the model switches of ``args`` set (those not given come from
     ``base``, e.g. the ``--init`` run's config, else stay as they are)."""
     parts = {"transformer": {}, "layout": {}, "flow": {}}
-    for name, part in ABLATIONS.items():
+    for name, part in MODEL_SWITCHES.items():
         value = getattr(args, name, None)
         if value is None and base is not None:
             value = getattr(getattr(base, part), name)
@@ -137,7 +137,7 @@ def _configs(args: argparse.Namespace):
         init = None
         if args.init and train_config.stage != "vae":
             init = ckpt.model_config_of(args.init, ModelConfig)
-        return train_config, with_ablations(model_config, args, init)
+        return train_config, with_model_switches(model_config, args, init)
     body = ckpt.read_run_config(args.out, train=True)
     train_config = config_from_args(config_from_dict(TrainConfig, body["train"]), args)
     if body["config_class"] == VAEConfig.__name__:
@@ -145,8 +145,8 @@ def _configs(args: argparse.Namespace):
         model_config = dataclasses.replace(preset(args.preset, train_config.layout), vae=vae)
     else:
         model_config = config_from_dict(ModelConfig, body["config"])
-    if with_ablations(model_config, args) != model_config:
-        given = [n for n in ABLATIONS if getattr(args, n, None) is not None]
+    if with_model_switches(model_config, args) != model_config:
+        given = [n for n in MODEL_SWITCHES if getattr(args, n, None) is not None]
         raise ValueError(
             f"--resume: {args.out} keeps its model config; drop "
             + ", ".join("--" + n.replace("_", "-") for n in given)
