@@ -243,6 +243,7 @@ VALIDATION_COLUMNS = [
     ("mean_shape_iou", "peer: mean shape", "{:.3f}"),
     ("ccm_l1", "CCM L1 ↓", "{:.4f}"),
     ("zero_ccm_l1", "peer: C = 0", "{:.4f}"),
+    ("ccm_l1_symmetric", "CCM L1 up to the shape's symmetry", "{:.4f}"),
     ("ccm_l1_best_yaw", "CCM L1 at its best yaw", "{:.4f}"),
     ("pose_iou", "Pose box 3D-IoU ↑", "{:.3f}"),
     ("ccm_free_pose_iou", "peer: CCM-free pose", "{:.3f}"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from scipy import ndimage
 
 from mirascene.geometry.voxels import (
     occupancy_to_points,
@@ -12,6 +13,7 @@ from mirascene.geometry.voxels import (
     surface_samples,
     voxel_centers,
     voxelize,
+    yaw_symmetry_fits,
 )
 
 N = 64
@@ -149,3 +151,42 @@ def test_bad_resolution():
         voxel_centers(0)
     with pytest.raises(ValueError, match="resolution"):
         voxelize(trimesh.creation.box(), 2.5)
+
+
+# --- yaw symmetry -------------------------------------------------------------------------------
+
+
+def _grid(n: int, inside) -> np.ndarray:
+    c = voxel_centers(n)
+    return inside(c[..., 0], c[..., 1], c[..., 2])
+
+
+def test_yaw_symmetry_of_a_cylinder_a_square_box_and_a_chair():
+    """A solid of revolution maps onto itself under every turn; a box with a square footprint
+    under the quarter turns and not at 45 deg; a seat with a back on one side only near the
+    identity; the slow reference: each occupied centre turned and looked up one by one."""
+    n, angles = 32, 72
+    cyl = _grid(n, lambda x, y, z: (x**2 + y**2 < 0.35**2) & (np.abs(z) < 0.4))
+    box = _grid(n, lambda x, y, z: (np.abs(x) < 0.3) & (np.abs(y) < 0.3) & (np.abs(z) < 0.2))
+    seat = (np.abs(_grid(n, lambda x, y, z: x)) < 0.3) & (np.abs(_grid(n, lambda x, y, z: y)) < 0.3)
+    chair = (seat & (np.abs(_grid(n, lambda x, y, z: z)) < 0.05)) | (
+        seat & (_grid(n, lambda x, y, z: y) > 0.22) & (_grid(n, lambda x, y, z: z) > 0.0)
+    )
+    fc, fb, fh = (yaw_symmetry_fits(g, angles) for g in (cyl, box, chair))
+    assert fc.min() > 0.99 and fb[0] == fh[0] == 1.0
+    assert all(fb[k] == pytest.approx(1.0) for k in (18, 36, 54))  # the quarter turns
+    assert fb[9] < 0.98  # 45 deg
+    near = {0, 1, 2, angles - 2, angles - 1}  # within 10 deg: the one-voxel tolerance
+    assert all(fh[k] < 0.95 for k in range(angles) if k not in near)
+    assert set(np.flatnonzero(fh >= 0.98)) <= near
+    grown = ndimage.binary_dilation(chair)
+    p = occupancy_to_points(chair)
+    for k in (5, 18, 36):
+        t = 2 * np.pi * k / angles
+        q = p @ np.array([[np.cos(t), -np.sin(t), 0], [np.sin(t), np.cos(t), 0], [0, 0, 1]]).T
+        hits = []
+        for v in q:
+            i = np.floor((v + 0.5) * n).astype(int)
+            hits.append(bool((i >= 0).all() and (i < n).all() and grown[tuple(i)]))
+        assert fh[k] == pytest.approx(np.mean(hits), abs=2.0 / len(p))
+    assert (yaw_symmetry_fits(np.zeros((8, 8, 8), bool), 12) == 1).all()

@@ -14,6 +14,7 @@ from conftest import make_data
 from mirascene.data.dataset import SampleDataset
 from mirascene.geometry.config import AlignConfig
 from mirascene.geometry.types import Sim3
+from mirascene.geometry.voxels import voxel_centers
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
 from mirascene.train.validate import (
@@ -23,6 +24,7 @@ from mirascene.train.validate import (
     ccm_free_pose_iou,
     ccm_l1,
     ccm_l1_best_yaw,
+    ccm_l1_symmetric,
     fit_mean_shape,
     mean_shape_iou,
     score_ccm_poses,
@@ -76,6 +78,48 @@ def test_ccm_l1_best_yaw_forgives_a_turn_about_up_only():
     noisy = target + 0.1 * torch.randn(target.shape, generator=g)
     assert ccm_l1_best_yaw(noisy, target, valid) <= ccm_l1(noisy, target, valid) + 1e-7
     assert ccm_l1_best_yaw(target, target, torch.zeros_like(valid)) == 0.0
+
+
+def test_ccm_l1_symmetric_forgives_only_the_shapes_own_turns():
+    """With the true shape a solid of revolution, a CCM turned by any angle scores 0; with a
+    chair-like shape (a back on one side) a quarter turn is not forgiven and the score is the
+    plain L1; ``allowed`` restricts the best yaw to its turns (a slow per-turn minimum)."""
+    g = torch.Generator().manual_seed(1)
+    target = torch.rand(2, 3, 6, 6, generator=g) - 0.5
+    valid = torch.ones(2, 1, 6, 6, dtype=torch.bool)
+    a = np.pi / 2
+    r = torch.tensor([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]).float()
+    turned = torch.einsum("ab,nbhw->nahw", r, target)
+    c = voxel_centers(16)
+    x, y, z = c[..., 0], c[..., 1], c[..., 2]
+    cylinder = (x**2 + y**2 < 0.3**2) & (np.abs(z) < 0.4)
+    seat = (np.abs(x) < 0.3) & (np.abs(y) < 0.3)
+    chair = seat & ((np.abs(z) < 0.06) | ((y > 0.2) & (z > 0)))
+    occ = torch.from_numpy(np.stack([cylinder, chair])[:, None]).float()
+    one = [(turned[i : i + 1], target[i : i + 1], valid[:1], occ[i : i + 1]) for i in (0, 1)]
+    per = [ccm_l1_symmetric(*args) for args in one]
+    assert per[0] == pytest.approx(0.0, abs=1e-6)
+    plain = ccm_l1(turned[1:], target[1:], valid[:1])
+    assert plain > 0.1 and per[1] == pytest.approx(plain, rel=0.05)
+    assert ccm_l1_symmetric(turned, target, valid, occ) == pytest.approx(np.mean(per), rel=1e-5)
+    zeros = torch.zeros_like(target)
+    zero_l1 = ccm_l1(zeros, target, valid)
+    assert ccm_l1_symmetric(zeros, target, valid, occ) == pytest.approx(zero_l1)
+    allowed = np.zeros((2, 8), bool)
+    allowed[0, 6] = True  # sample 0 may turn by 270 deg (undoing the 90), sample 1 by 180
+    allowed[1, 4] = True
+    slow = []
+    for b in range(2):
+        errs = []
+        for k in (0, 6 if b == 0 else 4):
+            t = -2 * np.pi * k / 8
+            rk = torch.tensor([[np.cos(t), np.sin(t), 0], [-np.sin(t), np.cos(t), 0], [0, 0, 1]])
+            back = torch.einsum("ab,bhw->ahw", rk.float(), turned[b])
+            errs.append((back - target[b]).abs().sum())
+        slow.append(float(min(errs)))
+    got = ccm_l1_best_yaw(turned, target, valid, angles=8, allowed=allowed)
+    assert got == pytest.approx(sum(slow) / (3 * valid.sum().item()), abs=1e-6)
+    assert slow[0] == pytest.approx(0.0, abs=1e-4) and slow[1] > 1.0
 
 
 # --- mean shape -------------------------------------------------------------------------------
@@ -223,7 +267,7 @@ def test_validate_cogen_reports_peers_beside_the_model(batch, micro):
     assert 0.0 <= v.failed_fits <= 1.0
     assert 0.0 <= v.pose_iou <= 1.0 - v.failed_fits + 1e-12  # failed fits add 0
     logged = v.as_dict()
-    assert v.ccm_l1_best_yaw <= v.ccm_l1 + 1e-7
+    assert v.ccm_l1_best_yaw <= v.ccm_l1_symmetric + 1e-7 <= v.ccm_l1 + 2e-7
     for key in ("ccm_l1", "pose_iou", "failed_fits", "zero_ccm_l1", "ccm_free_pose_iou"):
         assert f"val/{key}" in logged
     plain = validate_cogen(model, vae, batch, 2, 0)  # callable as the loop calls it

@@ -129,6 +129,34 @@ def voxelize(
     return occ
 
 
+def yaw_symmetry_fits(occupancy: np.ndarray, angles: int = 72, tolerance: int = 1) -> np.ndarray:
+    """``(angles,)`` how well the shape maps onto itself under each turn about the canonical up
+    axis ``+Z``: the share of the occupied voxel centres ``p`` whose turned position
+    ``R_z(theta_k) p``, ``theta_k = 2 pi k / angles``, falls in the occupancy dilated by
+    ``tolerance`` voxels (3D cross, ``scipy.ndimage.binary_dilation``); outside the grid counts
+    as empty.
+
+    ``k = 0`` scores 1; a shape of revolution about the axis scores ~1 at every ``k``; a box
+    with a square footprint at the quarter turns. An empty grid scores 1 everywhere (nothing to
+    tell the turns apart).
+    """
+    occ = np.asarray(occupancy, dtype=bool)
+    p = occupancy_to_points(occ)
+    if not len(p):
+        return np.ones(angles)
+    n, k = occ.shape[0], np.argwhere(occ)[:, 2]  # a turn about Z keeps each voxel's layer
+    grown = ndimage.binary_dilation(occ, iterations=tolerance) if tolerance > 0 else occ
+    theta = np.arange(angles) * (2 * np.pi / angles)
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    turned = np.stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]], -1)  # (A, M, 2)
+    ij = np.floor((turned + 0.5) * n).astype(np.int64)
+    k = np.broadcast_to(k, ij.shape[:2])
+    inside = ((ij >= 0) & (ij < n)).all(-1)
+    hit = np.zeros(ij.shape[:2], dtype=bool)
+    hit[inside] = grown[ij[..., 0][inside], ij[..., 1][inside], k[inside]]
+    return hit.mean(1)
+
+
 def _check_resolution(resolution: int) -> int:
     n = int(resolution)
     if n < 1 or n != resolution:
@@ -143,4 +171,5 @@ __all__ = [
     "surface_samples",
     "voxel_centers",
     "voxelize",
+    "yaw_symmetry_fits",
 ]

@@ -24,6 +24,9 @@ Model numbers (means over the validation batch):
 - ``ccm_l1_best_yaw`` (CCM layout, a diagnostic): ``ccm_l1`` with each sample's CCM first turned
   about the canonical up axis by the angle that fits it best (:func:`ccm_l1_best_yaw`): what is
   left of the error once a yaw ambiguity (symmetric shapes, an unseen front) is forgiven.
+- ``ccm_l1_symmetric`` (CCM layout): ``ccm_l1`` forgiving only the turns about the up axis that
+  map the true shape onto itself (:func:`ccm_l1_symmetric`): a vase's or a lamp's canonical
+  heading is not in any image, a chair's is.
 
 Peers (what a model that learned nothing would score):
 
@@ -47,7 +50,7 @@ from mirascene.evaluate.metrics import aabb_iou, bounding_box
 from mirascene.geometry import estimate_similarity, extract_correspondences
 from mirascene.geometry.config import AlignConfig, CorrespondenceConfig
 from mirascene.geometry.types import Sim3, SimilarityFit
-from mirascene.geometry.voxels import voxel_centers
+from mirascene.geometry.voxels import voxel_centers, yaw_symmetry_fits
 from mirascene.model.flow import sample
 from mirascene.model.mot import CoGenModel
 from mirascene.model.vae import SparseStructureVAE
@@ -79,6 +82,9 @@ class Validation:
     ccm_l1_best_yaw: float | None = None
     """CCM layout only, a diagnostic: :func:`ccm_l1_best_yaw` (``C = 0`` scores the same
     as in ``zero_ccm_l1``: it does not change under a yaw)."""
+    ccm_l1_symmetric: float | None = None
+    """CCM layout only: :func:`ccm_l1_symmetric`, the CCM error up to the turns that map the
+    true shape onto itself (``C = 0`` scores ``zero_ccm_l1`` here too)."""
 
     def as_dict(self, prefix: str = "val/") -> dict[str, float]:
         return {prefix + k: v for k, v in asdict(self).items() if v is not None}
@@ -131,14 +137,20 @@ def ccm_l1(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> flo
 
 
 def ccm_l1_best_yaw(
-    pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, angles: int = 72
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    valid: torch.Tensor,
+    angles: int = 72,
+    allowed: np.ndarray | None = None,
 ) -> float:
     """:func:`ccm_l1` after turning each sample's ``pred`` about the canonical up axis
     (``+Z``) by its best of ``angles`` evenly spaced yaws ``theta_k = 2 pi k / angles``:
-    ``sum_b min_k sum_{c, u in V_b} |(R_z(theta_k) C_hat_u)_c - C_{u,c}| / (3 |V|)``.
+    ``sum_b min_{k in K_b} sum_{c, u in V_b} |(R_z(theta_k) C_hat_u)_c - C_{u,c}| / (3 |V|)``.
 
-    ``k = 0`` is the identity, so it never exceeds :func:`ccm_l1`; a prediction right up to a
-    turn on the grid scores 0. Shapes as :func:`ccm_l1`.
+    ``K_b`` is every ``k`` unless ``allowed (B, angles)`` bool names the turns per sample
+    (:func:`ccm_l1_symmetric`); ``k = 0`` is always in it, so the result never exceeds
+    :func:`ccm_l1`; a prediction right up to an allowed turn on the grid scores 0. Shapes as
+    :func:`ccm_l1`.
     """
     valid = valid.bool()[:, 0]
     p, t = pred.float().permute(0, 2, 3, 1), target.float().permute(0, 2, 3, 1)
@@ -152,9 +164,33 @@ def ccm_l1_best_yaw(
         x = cos * pb[:, 0] - sin * pb[:, 1]  # (angles, V)
         y = sin * pb[:, 0] + cos * pb[:, 1]
         err = (x - tb[:, 0]).abs().sum(1) + (y - tb[:, 1]).abs().sum(1)
+        if allowed is not None:
+            err = err[torch.from_numpy(np.asarray(allowed[b], bool) | (np.arange(angles) == 0))]
         total += float(err.min()) + float((pb[:, 2] - tb[:, 2]).abs().sum())
         count += 3 * len(pb)
     return total / count if count else 0.0
+
+
+def ccm_l1_symmetric(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    valid: torch.Tensor,
+    occupancy: torch.Tensor,
+    angles: int = 72,
+    min_fit: float = 0.98,
+) -> float:
+    """:func:`ccm_l1_best_yaw` forgiving only the turns the object's own shape cannot tell
+    apart: those under which at least ``min_fit`` of its true occupancy ``(B, 1, N, N, N)``
+    maps into itself grown by one voxel (:func:`~mirascene.geometry.voxels.yaw_symmetry_fits`).
+
+    A shape of revolution (a vase, a lamp) forgives every turn, as no image can fix its
+    canonical heading; a chair or a mug only turns within about a voxel of the identity. It is
+    the symmetry-aware CCM error (cf. ADD-S for poses); ``C = 0`` scores the same as in
+    :func:`ccm_l1`. Other shapes as :func:`ccm_l1`.
+    """
+    occ = occupancy[:, 0].cpu().numpy() > 0.5
+    allowed = np.stack([yaw_symmetry_fits(o, angles) >= min_fit for o in occ])
+    return ccm_l1_best_yaw(pred, target, valid, angles, allowed)
 
 
 def fit_mean_shape(occupancy: torch.Tensor, chunk: int = 64) -> MeanShape:
@@ -358,6 +394,7 @@ def validate_cogen(
             float(scores.failed.mean()),
             zero_ccm_l1=ccm_l1(torch.zeros_like(target), target, valid),
             ccm_l1_best_yaw=ccm_l1_best_yaw(ccm, target, valid),
+            ccm_l1_symmetric=ccm_l1_symmetric(ccm, target, valid, occ),
             **peers,
         )
     poses = model.layout.decode_pose(out.layout)
@@ -377,6 +414,7 @@ __all__ = [
     "ccm_free_pose_iou",
     "ccm_l1",
     "ccm_l1_best_yaw",
+    "ccm_l1_symmetric",
     "fit_mean_shape",
     "mean_shape_iou",
     "occupancy_iou",

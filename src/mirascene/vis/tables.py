@@ -11,10 +11,10 @@ Column = tuple[str, str, str]
 
 
 def markdown_table(rows: Sequence[Mapping], columns: Sequence[Column]) -> str:
-    """A Markdown table with padded columns, one line per row."""
+    """A Markdown table with padded columns, one line per row (the head alone for no rows)."""
     head = [title for _, title, _ in columns]
     body = [[fmt.format(r[key]) for key, _, fmt in columns] for r in rows]
-    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
+    widths = [max([len(h), *(len(b[i]) for b in body)]) for i, h in enumerate(head)]
 
     def line(cells: Sequence[str]) -> str:
         return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"
