@@ -1,7 +1,7 @@
 """Copy a finished fine-tune run into a shippable checkpoint folder, with its training record.
 
     python scripts/ship_checkpoint.py WORK DEST [--steps N] [--guidance-scale W]
-        [--layout-temperature TAU]
+        [--layout-temperature TAU] [--align-alpha A]
 
 WORK is the folder of ``scripts/train_tiny.sh`` (``objects/``, ``scenes/``, ``vae/``,
 ``pretrain/``, ``finetune/``); DEST gets ``config.json``, ``model.safetensors`` (the run's EMA
@@ -10,8 +10,10 @@ seeds and counts, the held-out families, each stage's steps, wall time and last 
 read from the run folders themselves.
 The sampler options, when given, replace the ``flow`` settings of the shipped ``config.json``
 (the sampler the checkpoint's users get by default; docs/training-notes.md says how each was
-chosen). It also writes ``checksums.json``, the SHA-256 of the config and weight files, which
-:func:`mirascene.reconstruction.predict.load_checkpoint` checks on every load.
+chosen); ``--align-alpha`` sets ``layout.align_alpha``, the RANSAC inlier tolerance the
+pipeline uses for the checkpoint's CCMs. It also writes ``checksums.json``, the SHA-256 of the
+config and weight files, which :func:`mirascene.reconstruction.predict.load_checkpoint` checks
+on every load.
 """
 
 from __future__ import annotations
@@ -62,11 +64,15 @@ def _previous_record(dest: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
-def main(work: Path, dest: Path, sampler: dict | None = None) -> None:
+def main(
+    work: Path, dest: Path, sampler: dict | None = None, align_alpha: float | None = None
+) -> None:
     finetune = work / "finetune"
     dest.mkdir(parents=True, exist_ok=True)
     config = json.loads((finetune / "config.json").read_text())
     config["config"]["flow"] |= sampler or {}
+    if align_alpha is not None:
+        config["config"]["layout"]["align_alpha"] = align_alpha
     (dest / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     weights = finetune / "ema.safetensors"
     if not weights.is_file():
@@ -105,10 +111,11 @@ if __name__ == "__main__":
     p.add_argument("--steps", type=int, help="Euler steps of the shipped sampler")
     p.add_argument("--guidance-scale", type=float, help="its geometry guidance scale")
     p.add_argument("--layout-temperature", type=float, help="its layout temperature")
+    p.add_argument("--align-alpha", type=float, help="RANSAC inlier tolerance of its CCMs")
     a = p.parse_args()
     sampler = {
         "steps": a.steps,
         "guidance_scale": a.guidance_scale,
         "layout_temperature": a.layout_temperature,
     }
-    main(a.work, a.dest, {k: v for k, v in sampler.items() if v is not None})
+    main(a.work, a.dest, {k: v for k, v in sampler.items() if v is not None}, a.align_alpha)

@@ -3,6 +3,7 @@ config (as the command line set it) and the predictor's fingerprint."""
 
 import dataclasses
 import json
+import sys
 
 from mirascene import __version__
 from mirascene.cli import main
@@ -49,3 +50,19 @@ def test_stage_config_options_reach_the_resolved_config(files, model):
         physics=physics,
     )
     assert got == json.loads(json.dumps(dataclasses.asdict(expected)))
+
+
+def test_the_checkpoints_inlier_tolerance_is_the_default_and_the_command_line_wins(files, model):
+    """A predictor that names ``align_alpha`` (a checkpoint's ``layout.align_alpha``) sets the
+    align stage's tolerance; ``--align-alpha`` still overrides it."""
+    stub = sys.modules["mirascene.reconstruction.predict"]
+    plain = stub.load_predictor
+
+    def with_alpha(*args, **kwargs):
+        predictor = plain(*args, **kwargs)
+        predictor.align_alpha = 0.1
+        return predictor
+
+    stub.load_predictor = with_alpha
+    assert _run(files)["config"]["align"]["alpha"] == 0.1
+    assert _run(files, "--align-alpha", "0.05")["config"]["align"]["alpha"] == 0.05

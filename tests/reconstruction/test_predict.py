@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 
 import numpy as np
 import pytest
@@ -154,3 +155,19 @@ def test_checkpoint_errors(checkpoint, tmp_path):
     (bad / "config.json").write_text("{not json")
     with pytest.raises(ValueError, match=r"config\.json is corrupted"):
         load_checkpoint(bad)
+
+
+def test_the_predictor_names_its_checkpoints_inlier_tolerance(checkpoint, tmp_path):
+    """``layout.align_alpha`` travels through config.json; a config without it (an older
+    checkpoint) reads as the paper's 0.02."""
+    assert ModelPredictor.from_checkpoint(checkpoint).align_alpha == 0.02
+    model, vae = load_checkpoint(checkpoint)
+    wide = dataclasses.replace(model.config.layout, align_alpha=0.1)
+    model.config = dataclasses.replace(model.config, layout=wide)
+    model.save_pretrained(tmp_path)
+    vae.save_pretrained(tmp_path / "vae")
+    assert ModelPredictor.from_checkpoint(tmp_path).align_alpha == 0.1
+    config = json.loads((tmp_path / "config.json").read_text())
+    del config["config"]["layout"]["align_alpha"]
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    assert ModelPredictor.from_checkpoint(tmp_path).align_alpha == 0.02

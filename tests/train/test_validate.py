@@ -3,6 +3,7 @@ failed fits scoring 0, and the whole ``validate_cogen`` against independent reco
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -275,3 +276,22 @@ def test_validate_cogen_reports_peers_beside_the_model(batch, micro):
     assert plain.ccm_l1 == v.ccm_l1 and plain.pose_iou == v.pose_iou
     r = validate_vae(vae, batch, mean_shape=shape.occupancy)
     assert r.mean_shape_iou == pytest.approx(v.mean_shape_iou)
+
+
+def test_validate_cogen_fits_with_the_models_inlier_tolerance(batch, micro):
+    """Without an ``align``, the poses are fitted with the model's ``layout.align_alpha``: the
+    same numbers as passing that tolerance explicitly, on the same weights and seed."""
+    torch.manual_seed(0)
+    cfg = micro()
+    wide = dataclasses.replace(cfg, layout=dataclasses.replace(cfg.layout, align_alpha=0.3))
+    model, vae = CoGenModel(cfg).eval(), SparseStructureVAE(cfg.vae).eval()
+    model_wide = CoGenModel(wide).eval()
+    model_wide.load_state_dict(model.state_dict())
+    own = validate_cogen(model_wide, vae, batch, 2, 0)
+    told = validate_cogen(model, vae, batch, 2, 0, align=AlignConfig(alpha=0.3))
+    assert own.pose_iou == told.pose_iou and own.failed_fits == told.failed_fits
+    assert validate_cogen(model, vae, batch, 2, 0).pose_iou == (
+        validate_cogen(model, vae, batch, 2, 0, align=AlignConfig()).pose_iou
+    )
+    with pytest.raises(ValueError, match="align_alpha"):
+        dataclasses.replace(cfg.layout, align_alpha=0.0)

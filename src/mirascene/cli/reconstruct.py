@@ -231,7 +231,10 @@ def reconstruct(args, scene, case, dest: Path, predictor=None, segmenter=None) -
     if predictor is None:
         predictor = build_predictor(args, scene, case)
     r = args.ccm_resolution or getattr(predictor, "ccm_resolution", 296)
-    config = config_from_args(ReconstructionConfig(ccm_resolution=r, solver=args.solver), args)
+    base = ReconstructionConfig(ccm_resolution=r, solver=args.solver)
+    if hasattr(predictor, "align_alpha"):  # the checkpoint's inlier tolerance, unless given
+        base = replace(base, align=replace(base.align, alpha=predictor.align_alpha))
+    config = config_from_args(base, args)
     if not getattr(args, "physics", True):
         config = replace(config, physics=replace(config.physics, enabled=False))
     with replacing(dest) as tmp:

@@ -29,6 +29,7 @@ from mirascene.data.generate import generate
 from mirascene.depth import load_case_depth
 from mirascene.evaluate.protocol import EvaluationConfig, SceneResult, evaluate_case
 from mirascene.formats.cases import read_case
+from mirascene.geometry.config import AlignConfig
 from mirascene.reconstruction.outputs import write_reconstruction
 from mirascene.reconstruction.pipeline import (
     OraclePredictor,
@@ -133,7 +134,9 @@ def run_demo(
             occupancy_resolution=model.occupancy_resolution,
             exact_mesh=False,
         )
-    config = ReconstructionConfig(ccm_resolution=model.ccm_resolution)
+    config = ReconstructionConfig(  # the model's crops and inlier tolerance, for both runs
+        ccm_resolution=model.ccm_resolution, align=AlignConfig(alpha=model.align_alpha)
+    )
     runs = []
     for name, predictor in predictors.items():
         t1, dest = time.perf_counter(), out / name

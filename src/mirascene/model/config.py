@@ -125,9 +125,16 @@ class LayoutConfig:
     scene_scale: float = 4.0
     """Scene-space lengths (translations, Coord Cube points, point-map inputs) are divided by
     this; the Raw scale enters as ``log s``."""
+    align_alpha: float = 0.02
+    """CCM only: the RANSAC inlier tolerance (``AlignConfig.alpha``, a share of the camera
+    points' extent) that the pipeline and the training-time validation use for this model's
+    CCMs unless told otherwise. The paper's 0.02 suits its CCMs; a coarser model's call for a
+    wider one (the shipped ``tiny`` checkpoint's was chosen on validation views of its seen
+    families, docs/training-notes.md 12)."""
 
     def __post_init__(self) -> None:
         require(self, "kind", self.kind in LAYOUTS, f"must be one of {LAYOUTS}")
+        require(self, "align_alpha", 0 < self.align_alpha < float("inf"), "must be > 0")
         require(self, "ccm_patch", self.ccm_patch >= 1, "must be >= 1")
         require(
             self,

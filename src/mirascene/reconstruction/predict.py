@@ -157,6 +157,11 @@ class ModelPredictor:
         return self.model.config.layout.ccm_resolution
 
     @property
+    def align_alpha(self) -> float:
+        """The RANSAC inlier tolerance the checkpoint asks for (``layout.align_alpha``)."""
+        return self.model.config.layout.align_alpha
+
+    @property
     def occupancy_resolution(self) -> int:
         return self.model.config.vae.resolution
 

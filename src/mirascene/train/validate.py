@@ -372,7 +372,8 @@ def validate_cogen(
         mean_shape: ``(N, N, N)`` bool training-set mean shape (:func:`fit_mean_shape`); None
             leaves ``mean_shape_iou`` out.
         correspondence, align: the pipeline's correspondence filters and alignment that
-            recover the CCM layout's poses (default: the pipeline's defaults).
+            recover the CCM layout's poses (default: the pipeline's defaults, with the
+            model's ``layout.align_alpha`` as the inlier tolerance).
     """
     device = batch["occupancy"].device
     generator = torch.Generator(device).manual_seed(seed)
@@ -386,6 +387,7 @@ def validate_cogen(
     if model.config.layout.kind == "ccm":
         ccm = model.layout.decode(out.layout).float()
         target, valid = batch["ccm"].float(), batch["ccm_valid"]
+        align = align or AlignConfig(alpha=model.config.layout.align_alpha)
         scores = score_ccm_poses(ccm, batch, correspondence, align)
         return Validation(
             iou,
