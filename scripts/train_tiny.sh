@@ -6,18 +6,21 @@
 # docs/training-notes.md why the recipe is what it is. Each stage skips itself when its
 # weights exist, and a stage interrupted mid-run continues with --resume.
 #
-# Recipe (docs/training-notes.md, experiments 3 and 5): the co-generation stages run as one
+# Recipe (docs/training-notes.md, experiments 3, 5 and 13): the co-generation stages run as one
 # process of two threads and batch 16 (faster than two DDP processes on two cores) with compiled
 # transformer blocks, over the data preloaded into memory (latents encoded once), with a constant
 # learning rate after a short warm-up and a warmed-up EMA of the weights (decay 0.999 for
 # pre-training, 0.99 for the short fine-tuning): the EMA weights are validated and shipped, and a
-# run of N steps is the same run stopped at N. Experiment 5 doubled the data (12,000 object views,
-# 1,200 scenes); it was planned for 15,000 pre-training steps and stopped at 7,000 (the loop ran
-# 27-38 samples/s here, not the 81 of benchmarks/train.py), which is what the defaults say.
+# run of N steps is the same run stopped at N. 12,000 object views and 1,200 scenes; the flow's
+# times drawn as t = sigmoid(1 + n) (--logit-mean 1.0, more training at high noise: experiments
+# 10 and 13); 12,000 pre-training steps (the loop ran 62 samples/s on the quiet machine).
+# The shipped checkpoint reused the previous VAE (copy src/mirascene/weights/tiny-ccm/vae/ into
+# WORK/vae to do the same; the VAE stage then skips itself).
 set -euo pipefail
 WORK=${1:-/tmp/mirascene-tiny}
 HELD_OUT=(chair lamp mug vase duck)     # families the checkpoint never sees (the demo uses them)
 PROCS=${PROCS:-1}                       # training processes (torchrun when > 1)
+LOGIT_MEAN=${LOGIT_MEAN:-1.0}           # flow time density t = sigmoid(m + n) (training notes 10, 13)
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-$((PROCS > 1 ? 1 : 2))}  # threads per process
 mkdir -p "$WORK"
 t0=$SECONDS
@@ -58,17 +61,19 @@ stamp "vae"
     --val-samples 16 --val-every 200 --checkpoint-every 200 --log-every 25
 
 stamp "pretrain"
-stage "$WORK/pretrain" "${PRETRAIN_STEPS:-7000}" \
+stage "$WORK/pretrain" "${PRETRAIN_STEPS:-12000}" \
     --preset tiny --stage pretrain --layout ccm --data "$WORK/objects" \
     --val-data "$WORK/val-objects" --vae "$WORK/vae" \
     --batch-size 16 --lr 6e-4 --final-lr 6e-4 --warmup-steps 200 --ema-decay 0.999 --ema-warmup --compile-blocks \
-    --val-samples 16 --val-every 1000 --checkpoint-every 250 --log-every 25
+    --val-samples 16 --val-every 1000 --checkpoint-every 250 --log-every 25 \
+    --logit-mean "$LOGIT_MEAN"
 
 stamp "finetune"
 stage "$WORK/finetune" "${FINETUNE_STEPS:-500}" \
     --preset tiny --stage finetune --layout ccm --data "$WORK/scenes" \
     --val-data "$WORK/val-scenes" --init "$WORK/pretrain" \
     --batch-size 16 --lr 3e-4 --final-lr 3e-4 --warmup-steps 50 --ema-decay 0.99 --ema-warmup --compile-blocks \
-    --val-samples 16 --val-every 250 --checkpoint-every 250 --log-every 25
+    --val-samples 16 --val-every 250 --checkpoint-every 250 --log-every 25 \
+    --logit-mean "$LOGIT_MEAN"
 
 stamp "done"
