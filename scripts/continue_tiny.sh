@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # docs/training-notes.md, experiments 7 and 8: 3,000 more pre-training steps of the shipped
 # tiny-ccm (object views), then 500 fine-tuning steps (scene views), with train_tiny.sh's flags;
-# then the checkpoint is shipped into WORK/ship and measured by benchmarks/model_card.py.
+# then the checkpoint is shipped into WORK/ship (the shipped sampler and inlier tolerance) and
+# measured by benchmarks/model_card.py. Experiments 7-11 continued the checkpoint of experiment 5
+# (`git show 1168849:src/mirascene/weights/tiny-ccm/...`), shipped with guidance 5 and the
+# paper's inlier tolerance; the script now continues the shipped one (experiment 13).
 # Usage: [FAMILY_WEIGHTS="F=W ..."] [MODEL_FLAGS="..."] bash scripts/continue_tiny.sh [WORK]
 #   (~26 min on 2 cores)
 #   experiment 7: bash scripts/continue_tiny.sh /tmp/exp7
@@ -39,7 +42,7 @@ resume=(); [ -f $W/finetune/state.pt ] && resume=(--resume)
     --val-samples 16 --val-every 250 --checkpoint-every 250 --log-every 25 ${MODEL_FLAGS:-} && touch $W/finetune/finished; }
 stamp ship
 mkdir -p $W/ship && cp src/mirascene/weights/tiny-ccm/training.json $W/ship/  # the VAE's record
-python scripts/ship_checkpoint.py $W $W/ship --steps 25 --guidance-scale 5 --layout-temperature 0
+python scripts/ship_checkpoint.py $W $W/ship --steps 25 --guidance-scale 3 --layout-temperature 0 --align-alpha 0.1
 stamp model_card
 python benchmarks/model_card.py --checkpoint $W/ship --threads 2 --work $W/card --out $W/model_card.json
 stamp done
