@@ -15,7 +15,7 @@ number beside its trivial peer measured in the same run.
    CCM-free pose (centroid, extent, upright rotation); and the share of failed fits. The
    held-out families hold few of those views (11 object views), so ``--held-out-views`` more
    object views are made of the held-out families alone (seed ``HELD_OUT_SEED``, no family in
-   training) and validated the same way.
+   training) and validated the same way, as a whole and one family at a time.
 3. End to end: ``--scenes`` demo scenes (seeds 0..n-1, held-out families only) reconstructed by
    ``mirascene.demos.scene.run_demo`` with the model and with the oracle (ground-truth CCM and
    occupancy
@@ -211,6 +211,9 @@ def main() -> None:
         data = f"objects, held-out families only (seed {HELD_OUT_SEED})"
         validation.append({"data": data, "split": "held-out", **row})
         print(f"validated held-out-only objects: {row}", file=sys.stderr)
+        for family in held_out:  # the same views, one family at a time
+            row = validation_split(root, [family], (), model, vae, shape)
+            validation.append({"data": f"{data}: {family}", "split": family, **row})
     t_val = time.perf_counter() - t0
     scenes, summary = end_to_end(work)
 
