@@ -141,16 +141,17 @@ def yaw_symmetry_fits(occupancy: np.ndarray, angles: int = 72, tolerance: int = 
     tell the turns apart).
     """
     occ = np.asarray(occupancy, dtype=bool)
-    p = occupancy_to_points(occ)
-    if not len(p):
+    cells = np.argwhere(occ)
+    if not len(cells):
         return np.ones(angles)
-    n, k = occ.shape[0], np.argwhere(occ)[:, 2]  # a turn about Z keeps each voxel's layer
+    n = occ.shape[0]
+    p = (cells + 0.5) / n - 0.5  # occupancy_to_points
     grown = ndimage.binary_dilation(occ, iterations=tolerance) if tolerance > 0 else occ
     theta = np.arange(angles) * (2 * np.pi / angles)
     c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
     turned = np.stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1]], -1)  # (A, M, 2)
     ij = np.floor((turned + 0.5) * n).astype(np.int64)
-    k = np.broadcast_to(k, ij.shape[:2])
+    k = np.broadcast_to(cells[:, 2], ij.shape[:2])  # a turn about Z keeps each voxel's layer
     inside = ((ij >= 0) & (ij < n)).all(-1)
     hit = np.zeros(ij.shape[:2], dtype=bool)
     hit[inside] = grown[ij[..., 0][inside], ij[..., 1][inside], k[inside]]
