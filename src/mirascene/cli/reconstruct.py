@@ -225,16 +225,15 @@ def reconstruct(args, scene, case, dest: Path, predictor=None, segmenter=None) -
     failed or interrupted run leaves ``dest`` as it was, cache included; returns the report.
     With a ``segmenter`` the masks of ``scene`` are segmented first (``dest/masks``)."""
     from mirascene.formats.transaction import replacing
+    from mirascene.reconstruction.config import config_for_predictor
     from mirascene.reconstruction.outputs import write_outputs
-    from mirascene.reconstruction.pipeline import ReconstructionConfig, Reconstructor
+    from mirascene.reconstruction.pipeline import Reconstructor
 
     if predictor is None:
         predictor = build_predictor(args, scene, case)
-    r = args.ccm_resolution or getattr(predictor, "ccm_resolution", 296)
-    base = ReconstructionConfig(ccm_resolution=r, solver=args.solver)
-    if hasattr(predictor, "align_alpha"):  # the checkpoint's inlier tolerance, unless given
-        base = replace(base, align=replace(base.align, alpha=predictor.align_alpha))
-    config = config_from_args(base, args)
+    given = {"ccm_resolution": args.ccm_resolution} if args.ccm_resolution else {}
+    base = config_for_predictor(predictor, solver=args.solver, **given)
+    config = config_from_args(base, args)  # --align-alpha etc. over the predictor's
     if not getattr(args, "physics", True):
         config = replace(config, physics=replace(config.physics, enabled=False))
     with replacing(dest) as tmp:

@@ -29,14 +29,9 @@ from mirascene.data.generate import generate
 from mirascene.depth import load_case_depth
 from mirascene.evaluate.protocol import EvaluationConfig, SceneResult, evaluate_case
 from mirascene.formats.cases import read_case
-from mirascene.geometry.config import AlignConfig
+from mirascene.reconstruction.config import config_for_predictor
 from mirascene.reconstruction.outputs import write_reconstruction
-from mirascene.reconstruction.pipeline import (
-    OraclePredictor,
-    ReconstructionConfig,
-    Reconstructor,
-    SceneInput,
-)
+from mirascene.reconstruction.pipeline import OraclePredictor, Reconstructor, SceneInput
 from mirascene.reconstruction.predict import DEFAULT_CHECKPOINT, ModelPredictor, SamplingConfig
 
 FALLBACK_FAMILIES = ("chair", "lamp", "mug", "vase", "duck")
@@ -134,9 +129,7 @@ def run_demo(
             occupancy_resolution=model.occupancy_resolution,
             exact_mesh=False,
         )
-    config = ReconstructionConfig(  # the model's crops and inlier tolerance, for both runs
-        ccm_resolution=model.ccm_resolution, align=AlignConfig(alpha=model.align_alpha)
-    )
+    config = config_for_predictor(model)  # the model's crops and tolerance, for both runs
     runs = []
     for name, predictor in predictors.items():
         t1, dest = time.perf_counter(), out / name

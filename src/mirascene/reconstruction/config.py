@@ -4,7 +4,7 @@ importing the pipeline."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from mirascene.geometry.config import AlignConfig, CorrespondenceConfig
@@ -36,4 +36,18 @@ class ReconstructionConfig:
     """Stage ``physics`` after align: floor, support and gravity, no interpenetration."""
 
 
-__all__ = ["SOLVERS", "ReconstructionConfig", "Solver"]
+def config_for_predictor(predictor, **fields) -> ReconstructionConfig:
+    """``ReconstructionConfig(**fields)`` with the crop size and RANSAC inlier tolerance that
+    ``predictor`` asks for, where it names them (``ccm_resolution``, ``align_alpha``: a model
+    checkpoint does, the oracle names neither); ``fields`` win over the predictor."""
+    config = ReconstructionConfig(**fields)
+    r = getattr(predictor, "ccm_resolution", None)
+    if r is not None and "ccm_resolution" not in fields:
+        config = replace(config, ccm_resolution=r)
+    alpha = getattr(predictor, "align_alpha", None)
+    if alpha is not None and "align" not in fields:
+        config = replace(config, align=replace(config.align, alpha=alpha))
+    return config
+
+
+__all__ = ["SOLVERS", "ReconstructionConfig", "Solver", "config_for_predictor"]
